@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
 """Gravity vector in the world frame, m/s²."""
@@ -60,9 +59,20 @@ def quat_wxyz_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
         Rotation matrices (columns are the rotated frame's axes).
     """
     q = np.asarray(quat_wxyz, dtype=float)
-    flat = q.reshape(-1, 4)
-    mats = Rotation.from_quat(flat[:, [1, 2, 3, 0]]).as_matrix()
-    return mats.reshape(q.shape[:-1] + (3, 3))
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w, x, y, z = np.moveaxis(q / norm, -1, 0)
+    mats = np.empty(q.shape[:-1] + (3, 3))
+    mats[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    mats[..., 0, 1] = 2.0 * (x * y - z * w)
+    mats[..., 0, 2] = 2.0 * (x * z + y * w)
+    mats[..., 1, 0] = 2.0 * (x * y + z * w)
+    mats[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    mats[..., 1, 2] = 2.0 * (y * z - x * w)
+    mats[..., 2, 0] = 2.0 * (x * z - y * w)
+    mats[..., 2, 1] = 2.0 * (y * z + x * w)
+    mats[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return mats
 
 
 def matrix_to_quat_wxyz(rotation: np.ndarray) -> np.ndarray:
@@ -78,7 +88,25 @@ def matrix_to_quat_wxyz(rotation: np.ndarray) -> np.ndarray:
     """
     r = np.asarray(rotation, dtype=float)
     flat = r.reshape(-1, 3, 3)
-    xyzw = Rotation.from_matrix(flat).as_quat()
+    # Shepperd's method: build the quaternion from its largest component (numerically safe)
+    diag = np.stack([flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2]], axis=1)
+    trace = diag.sum(axis=1)
+    choice = np.argmax(np.column_stack([diag, trace]), axis=1)
+    xyzw = np.empty((len(flat), 4))
+    from_trace = choice == 3
+    m = flat[from_trace]
+    xyzw[from_trace] = np.column_stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
+                                        m[:, 1, 0] - m[:, 0, 1], 1.0 + trace[from_trace]])
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        sel = choice == i
+        m = flat[sel]
+        xyzw[sel, i] = 1.0 - trace[sel] + 2.0 * m[:, i, i]
+        xyzw[sel, j] = m[:, j, i] + m[:, i, j]
+        xyzw[sel, k] = m[:, k, i] + m[:, i, k]
+        xyzw[sel, 3] = m[:, k, j] - m[:, j, k]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xyzw /= np.linalg.norm(xyzw, axis=1, keepdims=True)
     wxyz = xyzw[:, [3, 0, 1, 2]]
     wxyz *= np.where(wxyz[:, :1] < 0, -1.0, 1.0)
     return wxyz.reshape(r.shape[:-2] + (4,))

@@ -16,9 +16,8 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from .conventions import matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from .conventions import matrix_to_quat_wxyz, quat_wxyz_to_matrix, rot_z
 
 OrientationMode = Literal["offline", "online"]
 
@@ -58,7 +57,7 @@ def orientation_from_imu(acc: np.ndarray, gyr: np.ndarray, mag: np.ndarray | Non
     if initial_rotation is not None:
         r0 = quat_wxyz_to_matrix(quat[0])
         yaw = heading_of(initial_rotation) - heading_of(r0)
-        rz = Rotation.from_euler("z", yaw).as_matrix()
+        rz = rot_z(yaw)
         quat = matrix_to_quat_wxyz(rz[None] @ quat_wxyz_to_matrix(quat))
     return quat
 

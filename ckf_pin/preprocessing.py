@@ -410,8 +410,6 @@ def lowpass_distances(distances_m: np.ndarray, rate_hz: float, cutoff_hz: float)
         m; NaN = missing.
     rate_hz, cutoff_hz : float
     """
-    from scipy.ndimage import median_filter
-
     from .smoothing import lowpass
 
     out = np.array(distances_m, dtype=float, copy=True)
@@ -424,7 +422,8 @@ def lowpass_distances(distances_m: np.ndarray, rate_hz: float, cutoff_hz: float)
         if ok.sum() < 30:
             continue
         filled = np.interp(t, t[ok], d[ok])
-        med = median_filter(filled, size=2 * half + 1, mode="nearest")
+        padded = np.concatenate([np.full(half, filled[0]), filled, np.full(half, filled[-1])])
+        med = np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
         resid = np.abs(filled - med)
         mad = float(np.median(resid[ok])) * 1.4826
         bad = ok & (resid > max(OUTLIER_MADS * mad, 0.1))

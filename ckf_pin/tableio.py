@@ -112,10 +112,24 @@ def _csv_options(header: list[str], columns: Sequence[str] | None, skip_rows: in
 
 def _to_matrix(table: pa.Table | pa.RecordBatch, names: Sequence[str]) -> np.ndarray:
     """(rows, columns) float array; nulls are NaN."""
+    import pyarrow as pa
+
     n = table.num_rows
     out = np.empty((n, len(names)))
     for j, name in enumerate(names):
-        out[:, j] = table.column(name).to_numpy(zero_copy_only=False)
+        column = table.column(name)
+        # chunk by chunk from the value buffer, nulls filled first: to_numpy imports pandas (0.2 s)
+        chunks = column.chunks if hasattr(column, "chunks") else [column]
+        row = 0
+        for chunk in chunks:
+            if chunk.type != pa.float64():
+                chunk = chunk.cast(pa.float64())
+            if chunk.null_count:
+                chunk = chunk.fill_null(np.nan)
+            values = chunk.buffers()[1]
+            out[row:row + len(chunk), j] = np.frombuffer(values, dtype=np.float64, count=len(chunk),
+                                                         offset=8 * chunk.offset) if len(chunk) else []
+            row += len(chunk)
     return out
 
 
@@ -338,8 +352,12 @@ def _arrow_table(columns: Mapping[str, np.ndarray], nan_as_null: bool) -> pa.Tab
             n = len(v)
         elif len(v) != n:
             raise ValueError(f"column {name!r} has {len(v)} values, others {n}")
+        # built from buffers: pa.array(ndarray) imports pandas (0.2 s of a run)
         mask = np.isnan(v) if nan_as_null else None
-        arrays.append(pa.array(v, type=pa.float64(), mask=mask if mask is not None and mask.any() else None))
+        validity = (pa.py_buffer(np.packbits(~mask, bitorder="little"))
+                    if mask is not None and mask.any() else None)
+        arrays.append(pa.Array.from_buffers(pa.float64(), len(v), [validity, pa.py_buffer(v)],
+                                            null_count=-1 if validity is not None else 0))
     return pa.Table.from_arrays(arrays, names=list(columns))
 
 
