@@ -346,6 +346,7 @@ def prepare_trial(trial: Trial, model: SubjectModel, settings: EstimatorSettings
     r_wi = _sensor_to_world(trial, settings.orientation)
     stated = {s: trial.sensors[s].segment_from_sensor for s in SENSORS}
     reference_start = None
+    mount_notes: list[str] = []
     if settings.init == "reference":
         if trial.reference is None:
             raise InputError(source, "reference",
@@ -360,7 +361,7 @@ def prepare_trial(trial: Trial, model: SubjectModel, settings: EstimatorSettings
         standing = {s: r_wi[s][:n0] for s in SENSORS}
         shank_gyr = ({s: trial.sensors[s].gyr for s in ("left_shank", "right_shank")}
                      if settings.shank_yaw_from_walking else None)
-        mountings = standing_mountings(standing, model, stated, shank_gyr)
+        mountings = standing_mountings(standing, model, stated, shank_gyr, mount_notes)
         headings = standing_headings(standing, mountings)
     r_wi = {s: headings[s][None] @ r_wi[s] for s in SENSORS}
     start = _start_from(model, rate, {s: r_wi[s][0] for s in SENSORS}, mountings, headings, reference_start)
@@ -378,7 +379,7 @@ def prepare_trial(trial: Trial, model: SubjectModel, settings: EstimatorSettings
         from .preprocessing import lowpass_distances
 
         distances = lowpass_distances(distances, rate, cutoff)
-    return PreparedTrial(pre, geometry, distances, start, notes if settings.use_lever_arm else [])
+    return PreparedTrial(pre, geometry, distances, start, mount_notes + (notes if settings.use_lever_arm else []))
 
 
 class Estimator:

@@ -10,7 +10,8 @@ them as well as a whole trial:
   unstated mounting's tilt (the segment stands upright), a common heading (the
   shanks face where the pelvis faces), zero velocities and the ankles on the
   floor below the hips. Optionally (not causal) the shank mountings' yaw is
-  found from the walking that follows (:func:`swing_axis_yaw`).
+  found from the walking that follows (:func:`ckf_pin.mounting.heading_from_swing`,
+  at any yaw: also a sensor mounted with its x along the shank).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from .conventions import POINTS, SEGMENTS, SENSORS, rot_z
 from .errors import InputError
 from .leg import knee_angle
 from .model import SubjectModel
+from .mounting import SEGMENT_UP, heading_from_swing, tilt_mounting
 from .orientation import heading_of
 from .trial import Reference
 
@@ -33,10 +35,6 @@ STANDING_GYRO_MAX = 0.35
 """rad/s: largest angular rate accepted during the standing start."""
 STANDING_ACC_STD_MAX = 0.6
 """m/s²: largest standard deviation of |acc| accepted during the standing start."""
-SWING_RATE_MIN = 1.5
-"""rad/s: shank angular rates above this are swing samples for the mounting-yaw estimate."""
-SWING_SAMPLES_MIN = 200
-MAX_SWING_YAW_RAD = float(np.deg2rad(30.0))
 START_POINTS = ("mid_pelvis", "left_ankle", "right_ankle")
 
 
@@ -138,47 +136,33 @@ def mean_rotation(rotations: np.ndarray) -> np.ndarray:
     return r
 
 
-def swing_axis_yaw(gyr_sensor: np.ndarray, segment_from_sensor: np.ndarray) -> float:
-    """Yaw (rad, about the shank's z) by which the assumed shank frame is off its swing axis.
-
-    In walking and running the shank swings about its knee (y) axis, so the
-    principal horizontal direction of the angular velocity in the assumed
-    segment frame is y rotated by the mounting's yaw error. Returns 0 when the
-    trial has too little swing (fewer than 200 samples above 1.5 rad/s) or the
-    estimate exceeds 30 deg.
-    """
-    w = gyr_sensor @ segment_from_sensor.T
-    moving = np.linalg.norm(w, axis=1) > SWING_RATE_MIN
-    if moving.sum() < SWING_SAMPLES_MIN:
-        return 0.0
-    xy = w[moving, :2]
-    vals, vecs = np.linalg.eigh(xy.T @ xy)
-    e = vecs[:, np.argmax(vals)]
-    if e[1] < 0:
-        e = -e
-    yaw = float(np.arctan2(-e[0], e[1]))
-    return yaw if abs(yaw) <= MAX_SWING_YAW_RAD else 0.0
-
-
 def standing_mountings(sensor_to_world_standing: dict[str, np.ndarray], model: SubjectModel,
                        stated: dict[str, np.ndarray | None],
-                       shank_gyr_for_yaw: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+                       shank_gyr_for_yaw: dict[str, np.ndarray] | None = None,
+                       notes: list[str] | None = None) -> dict[str, np.ndarray]:
     """Mountings from a standing period: the tilt of each unstated mounting from gravity.
 
-    The segment is taken as upright while standing. ``shank_gyr_for_yaw``
-    (sensor-frame gyro of the walking that follows, per shank) adds each
-    unstated shank mounting's yaw (:func:`swing_axis_yaw`).
+    The segment is taken as upright while standing: each unstated mounting is
+    the prior (the model's sensor frame) tilted by the least rotation that puts
+    the segment's z along the measured up (:func:`ckf_pin.mounting.tilt_mounting`).
+    ``shank_gyr_for_yaw`` (sensor-frame gyro of the walking that follows, per
+    shank) turns each unstated shank mounting about up so that its y is the
+    swing axis (:func:`ckf_pin.mounting.heading_from_swing`); a shank that
+    swings too little keeps the prior's heading, with a line in ``notes``.
     """
     mountings = stated_or_model_mountings(model, stated)
     for sensor in SENSORS:
         if stated.get(sensor) is not None:
             continue
-        r_wi = sensor_to_world_standing[sensor]
-        r_seg0 = r_wi[0] @ mountings[sensor].T
-        upright = rot_z(float(heading_of(r_seg0)))
-        mount = upright.T @ mean_rotation(r_wi)
+        up_sensor = mean_rotation(sensor_to_world_standing[sensor]).T @ SEGMENT_UP
+        mount = tilt_mounting(mountings[sensor], up_sensor)
         if sensor != "pelvis" and shank_gyr_for_yaw is not None:
-            mount = rot_z(swing_axis_yaw(shank_gyr_for_yaw[sensor], mount)).T @ mount
+            try:
+                mount = heading_from_swing(shank_gyr_for_yaw[sensor], mount, mountings[sensor], SEGMENT_UP,
+                                           sensor, "standing start")[0]
+            except InputError as exc:
+                if notes is not None:
+                    notes.append(f"{sensor}: mounting heading kept from the model ({exc.problem})")
         mountings[sensor] = mount
     return mountings
 

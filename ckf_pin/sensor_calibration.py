@@ -10,12 +10,9 @@ coordinates) has three degrees of freedom, found in two parts:
   over the same window). The mounting maps the one onto the other.
 * **Heading** (the rotation about the vertical of the standing pose):
 
-  - *shanks*, from a functional trial (walking): the shank swings about its knee (y) axis, so the
-    principal axis of the angular velocity in the plane across the segment is y (the principle of
-    :func:`ckf_pin.initialisation.swing_axis_yaw`, here without its 30 deg cap: any yaw). Its sign:
-    in forward walking the fastest rotation is the mid-swing forward swing, about -y, so the
-    rate along +y has a negative skewness; when the skewness is weak (|skew| < 0.3, e.g. a seated
-    knee swing) the sign closest to the prior mounting's y is kept.
+  - *shanks*, from a functional trial (walking): the principal axis of the shank's angular
+    velocity across the segment is its knee (y) axis, at any yaw, signed by forward walking
+    (:func:`ckf_pin.mounting.heading_from_swing`, which the estimator's standing start uses too).
   - *pelvis*, by the common-heading rule: while standing the pelvis faces the mean heading of the
     two shanks (symmetric toe-out cancels). This needs orientations that share one heading (the
     trial's quaternions, or a magnetometer on every sensor for VQF's 9D filter); otherwise the
@@ -30,7 +27,6 @@ data decide. :func:`apply_mounts` puts the mountings into a trial (``ckf-pin run
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -41,6 +37,7 @@ from .conventions import SENSORS, matrix_to_quat_wxyz, quat_wxyz_to_matrix, rot_
 from .errors import InputError
 from .initialisation import STANDING_ACC_STD_MAX, STANDING_GYRO_MAX, mean_rotation
 from .model import SubjectModel
+from .mounting import heading_from_swing, rotation_about, tilt_mounting
 from .orientation import heading_of, orientation_from_imu
 from .safeio import write_text_atomic
 from .tomlfile import as_list, as_number, as_string, read_toml, refuse_unknown_keys
@@ -60,14 +57,6 @@ STATIC_SECONDS_MIN = 1.0
 """s: shortest quiet start accepted as a static trial."""
 GRAVITY_RANGE_M_S2 = (9.0, 10.6)
 """Mean |acc| accepted in the static window, m/s²."""
-SWING_RATE_MIN = 1.5
-"""rad/s: angular rates above this are swing samples (as in :mod:`ckf_pin.initialisation`)."""
-SWING_SAMPLES_MIN = 200
-"""Fewest swing samples accepted per shank in the functional trial."""
-SWING_RATIO_MIN = 5.0
-"""Smallest accepted ratio of the swing-plane eigenvalues (a clear swing axis)."""
-SKEWNESS_SIGN_MIN = 0.3
-"""|skewness| above which the swing axis's sign comes from forward walking, else from the prior."""
 
 _TOP_KEYS = ("format", "calibration", "sensors")
 _CALIBRATION_KEYS = ("static_trial", "functional_trial", "static_window_s", "standing_pose", "pelvis_tilt_deg",
@@ -105,27 +94,6 @@ class Mounts:
 
 
 # --------------------------------------------------------------------------- geometry helpers
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector ``a`` onto unit vector ``b`` (3, 3)."""
-    v = np.cross(a, b)
-    c = float(np.dot(a, b))
-    s = float(np.linalg.norm(v))
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + k + k @ k * ((1.0 - c) / (s * s))
-
-
-def _rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:
-    """Rotation by ``angle_rad`` (rad) about a unit ``axis`` (Rodrigues), (3, 3)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + math.sin(angle_rad) * k + (1.0 - math.cos(angle_rad)) * k @ k
-
-
 def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle of the rotation ``a.T @ b`` between two rotations (3, 3), deg."""
     c = (np.trace(a.T @ b) - 1.0) / 2.0
@@ -227,68 +195,6 @@ def _world_orientations(trial: Trial, window: slice) -> tuple[dict[str, np.ndarr
 
 
 # --------------------------------------------------------------------------- functional part
-def swing_axis(gyr_sensor: np.ndarray, tilt_mount: np.ndarray, up_segment: np.ndarray, prior_y: np.ndarray,
-               sensor: str, source: str) -> tuple[np.ndarray, dict[str, float], str]:
-    """The shank's swing (knee) axis in the tilt-aligned frame and its quality.
-
-    Parameters
-    ----------
-    gyr_sensor : ndarray, shape (N, 3)
-        Functional trial's gyroscope, sensor frame, rad/s.
-    tilt_mount : ndarray, shape (3, 3)
-        Mounting with the tilt found (heading still free about ``up_segment``).
-    up_segment : ndarray, shape (3,)
-        World up in segment coordinates while standing (the free axis).
-    prior_y : ndarray, shape (3,)
-        The prior mounting's y axis in the tilt-aligned frame (sign fallback).
-
-    Returns
-    -------
-    axis : ndarray, shape (3,)
-        Unit swing axis, perpendicular to ``up_segment``, signed as the knee's +y.
-    quality : dict
-        ``swing_samples``, ``swing_eigenvalue_ratio``, ``swing_skewness``.
-    sign_rule : str
-        "forward-walking skewness" or "prior".
-
-    Raises
-    ------
-    InputError
-        Too few swing samples or no clear axis (too little swing).
-    """
-    w = gyr_sensor @ tilt_mount.T
-    w_plane = w - np.outer(w @ up_segment, up_segment)
-    moving = np.linalg.norm(w, axis=1) > SWING_RATE_MIN
-    n_swing = int(moving.sum())
-    basis_u = np.cross(up_segment, [1.0, 0.0, 0.0])
-    basis_u /= np.linalg.norm(basis_u)
-    basis_v = np.cross(up_segment, basis_u)
-    xy = np.column_stack([w_plane[moving] @ basis_u, w_plane[moving] @ basis_v])
-    if n_swing < SWING_SAMPLES_MIN:
-        raise InputError(source, f"sensors.{sensor}.gyr",
-                         f"too little swing: {n_swing} samples above {SWING_RATE_MIN} rad/s; expected at least "
-                         f"{SWING_SAMPLES_MIN} (walk for 10 s or more, or swing the leg about the knee)")
-    vals, vecs = np.linalg.eigh(xy.T @ xy)
-    ratio = float(vals[1] / max(vals[0], 1e-12))
-    if ratio < SWING_RATIO_MIN:
-        raise InputError(source, f"sensors.{sensor}.gyr",
-                         f"too little swing about one axis: eigenvalue ratio {ratio:.2f} of the rotation across the "
-                         f"shank; expected at least {SWING_RATIO_MIN:g} (walking, or a swing about the knee)")
-    axis = vecs[0, 1] * basis_u + vecs[1, 1] * basis_v
-    rate = w_plane @ axis
-    skew = float(np.mean(rate ** 3) / np.mean(rate ** 2) ** 1.5)
-    if abs(skew) >= SKEWNESS_SIGN_MIN:
-        rule = "forward-walking skewness"
-        if skew > 0:
-            axis, skew = -axis, -skew
-    else:
-        rule = "prior"
-        if axis @ prior_y < 0:
-            axis, skew = -axis, -skew
-    return axis, {"swing_samples": float(n_swing), "swing_eigenvalue_ratio": ratio, "swing_skewness": skew}, rule
-
-
-# --------------------------------------------------------------------------- the calibration
 def calibrate_mounts(static: Trial, model: SubjectModel, functional: Trial | None = None, *,
                      pose: StandingPose = "upright", pelvis_tilt_deg: float = 0.0,
                      static_seconds: float | None = None) -> Mounts:
@@ -340,7 +246,7 @@ def calibrate_mounts(static: Trial, model: SubjectModel, functional: Trial | Non
         up_sensor /= np.linalg.norm(up_sensor)
         up_seg = _up_in_segment(static, sensor, window, pose, pelvis_tilt_deg, source)
         ups[sensor] = up_seg
-        mounts[sensor] = _rotation_between(prior @ up_sensor, up_seg) @ prior
+        mounts[sensor] = tilt_mounting(prior, up_sensor, up_seg)
         quality[sensor]["tilt_change_deg"] = rotation_angle_deg(prior, mounts[sensor])
         tilt_name = "gravity, upright" if pose == "upright" else "gravity, reference pose"
         if sensor == "pelvis" and pose == "upright" and pelvis_tilt_deg:
@@ -349,14 +255,8 @@ def calibrate_mounts(static: Trial, model: SubjectModel, functional: Trial | Non
     for sensor in SHANKS:
         if functional is None:
             continue
-        tilt_mount = mounts[sensor]
-        up = ups[sensor]
-        prior_y = tilt_mount @ priors[sensor].T @ np.array([0.0, 1.0, 0.0])
-        axis, swing_q, rule = swing_axis(functional.sensors[sensor].gyr, tilt_mount, up, prior_y, sensor, f_source)
-        y_target = np.array([0.0, 1.0, 0.0]) - up[1] * up
-        y_target /= np.linalg.norm(y_target)
-        yaw = float(np.arctan2(np.cross(axis, y_target) @ up, axis @ y_target))
-        mounts[sensor] = _rotation_about(up, yaw) @ tilt_mount
+        mounts[sensor], yaw, swing_q, rule = heading_from_swing(functional.sensors[sensor].gyr, mounts[sensor],
+                                                                priors[sensor], ups[sensor], sensor, f_source)
         quality[sensor].update(swing_q)
         quality[sensor]["yaw_change_deg"] = float(np.rad2deg(yaw))
         methods[sensor]["yaw_method"] = f"swing axis (sign: {rule})"
@@ -365,7 +265,7 @@ def calibrate_mounts(static: Trial, model: SubjectModel, functional: Trial | Non
         target = float(np.arctan2(np.mean(np.sin(shank_headings)), np.mean(np.cos(shank_headings))))
         current = float(heading_of(mean_rotation(r_wi["pelvis"]) @ mounts["pelvis"].T))
         yaw = _wrap(current - target)
-        mounts["pelvis"] = _rotation_about(ups["pelvis"], yaw) @ mounts["pelvis"]
+        mounts["pelvis"] = rotation_about(ups["pelvis"], yaw) @ mounts["pelvis"]
         quality["pelvis"]["yaw_change_deg"] = float(np.rad2deg(yaw))
         methods["pelvis"]["yaw_method"] = "common heading (mean of the shanks' headings while standing)"
     else:

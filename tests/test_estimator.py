@@ -151,19 +151,70 @@ def test_standing_start_without_reference_or_mounting(tmp_path):
         assert score[joint] < 12.0 and score[joint] - reference_init[joint] < 4.0, joint
 
 
-def test_shank_mounting_yaw_is_found_from_the_walking(asymmetric_model):
-    """A shank IMU turned 15 deg about the shank axis is found from the swing of a (hinge-knee) walk."""
+@pytest.mark.parametrize("yaw_deg", [15.0, 90.0, -150.0])
+def test_shank_mounting_heading_is_found_from_the_walking_at_any_yaw(asymmetric_model, yaw_deg):
+    """A shank IMU turned about the shank axis by any angle is found from the swing of a walk."""
     from ckf_pin.conventions import rot_z
-    from ckf_pin.initialisation import swing_axis_yaw as _swing_axis_yaw
+    from ckf_pin.mounting import SEGMENT_UP, heading_from_swing
     from ckf_pin.movements import synthesize
 
     walk = synthesize("walk", asymmetric_model, duration_s=15, seed=3)
     sim = simulate_trial(walk.time_s, 100.0, walk.reference, asymmetric_model, SimulationSettings(sigma_dist_m=0.0))
-    delta = np.deg2rad(15.0)
+    delta = np.deg2rad(yaw_deg)
     gyr_segment = sim.sensors["left_shank"].gyr  # identity mounting in the template model
-    gyr_turned = gyr_segment @ rot_z(delta)  # sensor readings of a sensor mounted with Rz(delta)
-    assert abs(_swing_axis_yaw(gyr_turned, np.eye(3)) + delta) < np.deg2rad(2.0)
-    assert abs(_swing_axis_yaw(gyr_segment, np.eye(3))) < np.deg2rad(3.0)
+    gyr_turned = gyr_segment @ rot_z(delta)  # readings of a sensor mounted with segment_from_sensor = Rz(delta)
+    mount, yaw, quality, rule = heading_from_swing(gyr_turned, np.eye(3), np.eye(3), SEGMENT_UP, "left_shank", "t")
+    assert rule == "forward-walking skewness"  # the sign came from the data, not from the (wrong) prior
+    assert abs(np.rad2deg(np.arccos((np.trace(mount.T @ rot_z(delta)) - 1) / 2))) < 3.0, (yaw_deg, np.rad2deg(yaw))
+    same, yaw0, _, _ = heading_from_swing(gyr_segment, np.eye(3), np.eye(3), SEGMENT_UP, "left_shank", "t")
+    assert abs(yaw0) < np.deg2rad(3.0)
+
+
+def _remount(trial, sensor, turn):
+    """The trial as recorded by ``sensor`` mounted turned by ``turn`` (sensor' to sensor), mounting unstated."""
+    from ckf_pin.conventions import matrix_to_quat_wxyz, quat_wxyz_to_matrix
+
+    rec = trial.sensors[sensor]
+    quat = matrix_to_quat_wxyz(quat_wxyz_to_matrix(rec.quat_wxyz) @ turn)
+    moved = replace(rec, acc=rec.acc @ turn, gyr=rec.gyr @ turn, mag=None if rec.mag is None else rec.mag @ turn,
+                    quat_wxyz=quat, segment_from_sensor=None)
+    return replace(trial, sensors={**trial.sensors, sensor: moved})
+
+
+def test_standing_start_finds_shank_sensors_mounted_along_the_shank(asymmetric_model):
+    """Shank IMUs with x along the shank (the prior has z there) and turned about it: the standing start finds
+    the same mounting as for sensors mounted as the prior (within 1 deg; both carry the standing pose's tilt),
+    and knee and hip flexion within 0.3 deg of the run on sensors mounted as the prior."""
+    from ckf_pin.conventions import quat_wxyz_to_matrix, rot_y, rot_z
+    from ckf_pin.initialisation import STANDING_SECONDS, standing_mountings
+    from ckf_pin.movements import synthesize
+
+    walk = synthesize("walk", asymmetric_model, duration_s=20, seed=6, standing_start_s=1.5)
+    sim = simulate_trial(walk.time_s, 100.0, walk.reference, asymmetric_model, SimulationSettings(sigma_dist_m=0.05))
+    turns = {"left_shank": rot_z(np.deg2rad(40.0)) @ rot_y(-np.pi / 2),
+             "right_shank": rot_z(np.deg2rad(-110.0)) @ rot_y(-np.pi / 2)}
+    moved = sim
+    for sensor, turn in turns.items():
+        assert np.allclose(turn @ [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])  # the new sensor's x along the shank
+        moved = _remount(moved, sensor, turn)
+    n0 = int(STANDING_SECONDS * 100)
+    found = {}
+    for name, trial in (("prior", sim), ("turned", moved)):
+        r_wi = {s: quat_wxyz_to_matrix(rec.quat_wxyz) for s, rec in trial.sensors.items()}
+        notes: list[str] = []
+        found[name] = standing_mountings({s: r_wi[s][:n0] for s in r_wi}, asymmetric_model, {s: None for s in r_wi},
+                                         {s: trial.sensors[s].gyr for s in turns}, notes)
+        assert not notes
+    for sensor, turn in turns.items():
+        expected = found["prior"][sensor] @ turn
+        angle = np.rad2deg(np.arccos(np.clip((np.trace(found["turned"][sensor].T @ expected) - 1) / 2, -1, 1)))
+        assert angle < 1.0, (sensor, angle)
+    settings = EstimatorSettings(init="standing")
+    as_prior = replace(sim, sensors={s: replace(rec, segment_from_sensor=None) for s, rec in sim.sensors.items()})
+    turned = flexion_br(Estimator(settings).estimate(moved, asymmetric_model), sim)
+    prior = flexion_br(Estimator(settings).estimate(as_prior, asymmetric_model), sim)
+    for joint in ("knee_flexion", "hip_flexion"):
+        assert abs(turned[joint] - prior[joint]) < 0.3, (joint, turned[joint], prior[joint])
 
 
 def test_long_trials_show_a_progress_bar(asymmetric_model, capsys):
