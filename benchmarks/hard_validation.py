@@ -224,6 +224,8 @@ def selection() -> dict[str, dict]:
                 out[f"{mode} q{q:g} {noise}"] = {"mode": mode, "sigma2_acc": q, "distance_noise": noise,
                                                  "algorithms": ("ckf-3imu+d",) if noise != "scaled" else
                                                  ("ckf-3imu+d", "ckf-3imu")}
+        for q in (300.0, 1000.0, 3000.0):  # CKF-3IMU alone: without distances the best q lies higher
+            out[f"{mode} q{q:g} CKF-3IMU"] = {"mode": mode, "sigma2_acc": q, "algorithms": ("ckf-3imu",)}
         for gyro in (1.5, 3.0):
             out[f"{mode} detector {gyro:g} rad/s"] = {"mode": mode, "step_gyro_max_rad_s": gyro}
         out[f"{mode} + mean|u| < 2 m/s2"] = {"mode": mode, "step_acc_mean_max_m_s2": 2.0}

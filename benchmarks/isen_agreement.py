@@ -41,8 +41,6 @@ NOMINAL_MOUNTING = {"pelvis": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0,
                     "right_shank": np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])}
 STANDING_S = 2.0
 """s of the quiet standing at the start used for the mounting tilt (the recording stands for 7 s)."""
-SWING_RATE_MIN = 1.5
-"""rad/s: samples faster than this give the swing axis (as ckf_pin.initialisation.swing_axis_yaw)."""
 
 
 def fetch_isen(directory: Path) -> tuple[Path, Path]:
@@ -79,28 +77,11 @@ def agreement(est: np.ndarray, ref: np.ndarray) -> tuple[float, float, float]:
     return (float(np.sqrt(np.mean(err ** 2))), float(np.std(err)), float(np.corrcoef(est, ref)[0, 1]))
 
 
-def mounting_from_data(acc: np.ndarray, gyr: np.ndarray, rate_hz: float, nominal: np.ndarray) -> np.ndarray:
-    """segment_from_sensor from the data, as a user can derive it: segment z = gravity while standing
-    (the segment upright), segment y = the principal axis of the angular velocity while moving fast
-    (the swing/flexion axis) made horizontal, its sign (which way is left) from the stated placement."""
-    z = acc[: int(STANDING_S * rate_hz)].mean(axis=0)
-    z /= np.linalg.norm(z)
-    w = gyr[np.linalg.norm(gyr, axis=1) > SWING_RATE_MIN]
-    e = np.linalg.eigh(w.T @ w)[1][:, -1]
-    y = e - (e @ z) * z
-    y /= np.linalg.norm(y)
-    if y @ nominal[1] < 0:
-        y = -y
-    return np.array([np.cross(y, z), y, z])
+def stated_with_tilt(acc: np.ndarray, rate_hz: float, nominal: np.ndarray) -> np.ndarray:
+    """The stated placement tilted by gravity over the quiet standing (:func:`ckf_pin.mounting.tilt_mounting`)."""
+    from ckf_pin.mounting import tilt_mounting
 
-
-def tilt_mounting(acc: np.ndarray, rate_hz: float, nominal: np.ndarray) -> np.ndarray:
-    """The stated placement with its tilt from gravity while standing (heading kept)."""
-    z = acc[: int(STANDING_S * rate_hz)].mean(axis=0)
-    z /= np.linalg.norm(z)
-    x = nominal[0] - (nominal[0] @ z) * z
-    x /= np.linalg.norm(x)
-    return np.array([x, np.cross(z, x), z])
+    return tilt_mounting(nominal, acc[: int(STANDING_S * rate_hz)].mean(axis=0))
 
 
 def mounting_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -169,12 +150,13 @@ def import_checks(sensors: Path) -> dict:
 
 
 def run(data_dir: Path, algorithm: str = "ckf-3imu", init: str = "standing",
-        rate_hz: float | None = None, mounting: str = "data", height_m: float = 1.75, sex: str = "male") -> dict:
+        rate_hz: float | None = None, mounting: str = "none", height_m: float = 1.75, sex: str = "male") -> dict:
     """Import, estimate and compare; returns the numbers and the settings used.
 
-    mounting: "data" (segment_from_sensor from the standing tilt and the swing axis, written to
-    trial.toml), "stated" (the stated placement with the standing tilt) or "none" (ckf-pin's own
-    standing calibration from the model's nominal sensor frames).
+    mounting: "none" (no stated mounting: the estimator's standing start finds them from the quiet
+    standing and the swing axis), "stated" (the stated placement with the standing tilt, written to
+    trial.toml) or "calibrated" (``calibrate-sensors``: the first 2 s as the static trial, the
+    whole trial as the functional one, written to trial.toml).
     """
     from ckf_pin.calibration import dimensions_from_inputs, write_subject_urdf
 
@@ -188,16 +170,18 @@ def run(data_dir: Path, algorithm: str = "ckf-3imu", init: str = "standing",
     report = import_imu([sensors], SENSOR_MAP, trial_dir, column_map=COLUMN_MAP, rate_hz=rate_hz, force=True)
     urdf = write_subject_urdf(dimensions_from_inputs(height_m=height_m, sex=sex), data_dir / "subject.urdf")
     trial = read_trial(trial_dir)
+    model = SubjectModel.from_urdf(urdf)
     if mounting != "none":
+        from ckf_pin.sensor_calibration import calibrate_mounts
         from ckf_pin.trial import write_trial
 
+        found = (calibrate_mounts(trial, model, trial, static_seconds=STANDING_S).segment_from_sensor
+                 if mounting == "calibrated" else {})
         for seg, rec in trial.sensors.items():
-            rec.segment_from_sensor = (
-                mounting_from_data(rec.acc, rec.gyr, trial.sampling_rate_hz, NOMINAL_MOUNTING[seg])
-                if mounting == "data" else tilt_mounting(rec.acc, trial.sampling_rate_hz, NOMINAL_MOUNTING[seg]))
+            rec.segment_from_sensor = (found[seg] if mounting == "calibrated" else
+                                       stated_with_tilt(rec.acc, trial.sampling_rate_hz, NOMINAL_MOUNTING[seg]))
         write_trial(trial_dir, trial)  # what `ckf-pin run isen_trial` then uses
         trial = read_trial(trial_dir)
-    model = SubjectModel.from_urdf(urdf)
     result = Estimator(EstimatorSettings(algorithm=algorithm, init=init)).estimate(trial, model)
     t_ref, ref = read_vendor_angles(angles)
     t_ref = t_ref[t_ref <= trial.time_s[-1]]
@@ -215,13 +199,15 @@ def run(data_dir: Path, algorithm: str = "ckf-3imu", init: str = "standing",
         vendor = ref[f"{side}_hip_flexion"][:len(t_ref)] - ref[f"{side}_knee_flexion"][:len(t_ref)]
         pitch_cc[side] = agreement(pitch, vendor)
     mounts = {seg: rec.segment_from_sensor for seg, rec in trial.sensors.items()}
+    if mounting == "none":
+        mounts = calibrated_mountings(data_dir)
     return {"rows": rows, "report": report, "pitch": pitch_cc, "trial": trial, "n_ref": len(t_ref),
             "algorithm": algorithm, "mounting": mounting, "mountings": mounts,
             "init": init, "counters": result.counters}
 
 
 def calibrated_mountings(data_dir: Path) -> dict[str, np.ndarray]:
-    """The mountings ckf-pin's standing calibration gives the trial without stated ones (mounting="none")."""
+    """The mountings the estimator's standing start finds for the trial without stated ones (mounting="none")."""
     from ckf_pin.estimator import EstimatorSettings, prepare_trial
     from ckf_pin.model import SubjectModel
     from ckf_pin.trial import read_trial
@@ -234,8 +220,8 @@ def calibrated_mountings(data_dir: Path) -> dict[str, np.ndarray]:
     return prepared.start.segment_from_sensor
 
 
-def format_results(res: dict, checks: dict, variants: dict[str, dict], calibrated: dict[str, np.ndarray]) -> str:
-    """The text of docs/results/isen.txt (``res``: the main run, mounting from the data)."""
+def format_results(res: dict, checks: dict, variants: dict[str, dict]) -> str:
+    """The text of docs/results/isen.txt (``res``: the main run, the standing start's own mountings)."""
     trial, report = res["trial"], res["report"]
     acc = {k: float(np.median(np.linalg.norm(v.acc[: int(trial.sampling_rate_hz)], axis=1)))
            for k, v in trial.sensors.items()}
@@ -256,15 +242,15 @@ def format_results(res: dict, checks: dict, variants: dict[str, dict], calibrate
                      f"100 Hz clock CC {c['stretch_cc']:.2f}  gravity {c['gravity_deg']:.1f} deg")
     lines += ["",
               "Mounting (segment_from_sensor). Stated placement: pelvis sensor on the sacrum, shank sensors on",
-              "the front of the shin, x down the segment, z into the body. ckf-pin's own standing calibration",
-              "(no stated mounting) starts from the model's sensor frame (sensor x anterior), but here sensor x",
-              "points down the segment, so the heading it gives is arbitrary: its mountings are off by "
-              + ", ".join(f"{k} {mounting_angle_deg(calibrated[k], NOMINAL_MOUNTING[k]):.0f}" for k in SENSOR_IDS)
-              + " deg",
-              "(heading errors the swing-axis yaw, capped at 30 deg, cannot undo). From the data (standing",
-              "tilt + swing axis, sign from the stated placement), off the stated placement by "
-              + ", ".join(f"{k} {mounting_angle_deg(res['mountings'][k], NOMINAL_MOUNTING[k]):.1f}" for k in SENSOR_IDS)
-              + " deg.", "",
+              "the front of the shin, x down the segment, z into the body. The trial states none: the standing",
+              "start tilts the model's sensor frame (sensor x anterior) by the least rotation that agrees with",
+              "gravity and turns each shank's about up onto its swing axis (ckf_pin.mounting, at any yaw). Angle",
+              "between each variant's mountings and the stated placement (deg; the rest is the standing pose's tilt",
+              "and the placement's own error):"]
+    for name, v in variants.items():
+        lines.append(f"  {name:<58}" + ", ".join(
+            f"{k} {mounting_angle_deg(v['mountings'][k], NOMINAL_MOUNTING[k]):.1f}" for k in SENSOR_IDS))
+    lines += ["",
               f"Estimator: {res['algorithm'].upper()} (smoothed), init = {res['init']} (quiet standing for the first",
               "7 s: gyro < 1 deg/s, vendor angles ~0 deg; no optical reference exists), template subject model",
               "(1.75 m male: the recording gives no anthropometry), VQF 9D orientations.", ""]
@@ -297,12 +283,11 @@ def main(argv: list[str] | None = None) -> int:
         for sid, c in checks.items():
             print(sid, c)
         return 0
-    variants = {"none (ckf-pin's standing calibration)": run(data, mounting="none")}
-    calibrated = calibrated_mountings(data)
-    variants["stated placement + standing tilt"] = run(data, mounting="stated")
-    main_run = run(data, mounting="data")
-    variants["from the data (standing tilt + swing axis), the main result"] = main_run
-    text = format_results(main_run, checks, variants, calibrated)
+    main_run = run(data, mounting="none")
+    variants = {"none stated: the standing start's own (the main result)": main_run,
+                "calibrate-sensors (static: first 2 s; functional: the trial)": run(data, mounting="calibrated"),
+                "stated placement + standing tilt": run(data, mounting="stated")}
+    text = format_results(main_run, checks, variants)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(text)
     print(text, end="")

@@ -93,21 +93,34 @@ def read_table(path: str | Path, max_rows: int | None = None) -> tuple[list[str]
             if name in names[:j]:
                 raise InputError(str(path), f"header (column {j + 1})", f"column {name!r} appears twice")
     header, data = read_csv(path, max_rows=max_rows)
+    check_table_cells(path, header, data)
+    return header, data
+
+
+def check_table_cells(path: str | Path, header: list[str], data: np.ndarray, first_row: int = 0) -> None:
+    """Refuse a repeated column name and infinite cells (rows from ``first_row``, 0 = the first data row).
+
+    Raises
+    ------
+    InputError
+        Naming the file, the column and row.
+    """
     if len(header) != len(set(header)):
-        dup = next(h for i, h in enumerate(header) if h in header[:i])
-        raise InputError(str(path), "header", f"column {dup!r} appears twice")
+        j = next(i for i, h in enumerate(header) if h in header[:i])
+        raise InputError(str(path), f"header (column {j + 1})", f"column {header[j]!r} appears twice")
     with np.errstate(invalid="ignore"):
         bad = np.argwhere(np.isinf(data))
     if bad.size:
         r, c = bad[0]
-        raise InputError(str(path), f"{header[c]} (row {r + 2})",
+        raise InputError(str(path), f"{header[c]} (row {r + 2 + first_row})",
                          f"{data[r, c]!r} is not a finite number; expected a number or an empty cell (missing)")
-    return header, data
 
 
 def check_range(path: str | Path, names: tuple[str, ...], values: np.ndarray, limit: float, unit: str,
-                hint: str = "") -> None:
+                hint: str = "", first_row: int = 0) -> None:
     """Refuse any ``|value| > limit`` of the named columns (NaN cells pass).
+
+    ``first_row``: the data row of ``values[0]`` in the file (0 = the first after the header).
 
     Raises
     ------
@@ -118,7 +131,7 @@ def check_range(path: str | Path, names: tuple[str, ...], values: np.ndarray, li
         over = np.argwhere(np.abs(values) > limit)
     if over.size:
         r, c = over[0]
-        raise InputError(str(path), f"{names[c]} (row {r + 2})",
+        raise InputError(str(path), f"{names[c]} (row {r + 2 + first_row})",
                          f"{values[r, c]:.6g} is beyond ±{limit:g} {unit}; expected {unit}{hint}")
 
 
@@ -233,13 +246,18 @@ def check_distances(trial: Trial, model: SubjectModel) -> None:
     InputError
         Naming ``distances.csv`` and the column.
     """
-    from .trial import DISTANCE_COLUMNS
-
     if trial.distances_m is None:
         return
     path = trial.distances_path or (trial.path / "distances.csv" if trial.path else "distances.csv")
+    check_distance_values(path, trial.distances_m, model)
+
+
+def check_distance_values(path: str | Path, distances_m: np.ndarray, model: SubjectModel) -> None:
+    """:func:`check_distances` on the distances (N, 2) of a file (or the first chunk of a long one)."""
+    from .trial import DISTANCE_COLUMNS
+
     reach = model_reach_m(model)
-    dist = np.asarray(trial.distances_m, dtype=float)
+    dist = np.asarray(distances_m, dtype=float)
     if not np.isfinite(dist).any():
         raise InputError(str(path), ", ".join(DISTANCE_COLUMNS), "no measured distance (every cell missing); "
                          "expected distances in metres (or drop [distances] and use --algorithm ckf-3imu)")
@@ -267,5 +285,5 @@ def check_distances(trial: Trial, model: SubjectModel) -> None:
 
 
 __all__ = ["LIMITS_M", "MAX_LEFT_RIGHT_DIFFERENCE", "MAX_SENSOR_OFFSET_M", "MIN_TRIAL_SAMPLES", "SEGMENT_TO_STATURE",
-           "check_distances", "check_min_samples", "check_model_geometry", "check_not_constant", "check_range",
-           "model_reach_m", "read_table"]
+           "check_distance_values", "check_distances", "check_min_samples", "check_model_geometry",
+           "check_not_constant", "check_range", "check_table_cells", "model_reach_m", "read_table"]

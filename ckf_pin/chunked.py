@@ -24,128 +24,39 @@ look at the first chunk only, and the median-step check at each chunk.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .checks import check_distance_values, check_min_samples, check_not_constant, check_range, check_table_cells
 from .conventions import SENSORS, STANDARD_GRAVITY, quat_wxyz_to_matrix
 from .errors import InputError
 from .tableio import DEFAULT_CHUNK_ROWS, TableWriter, count_rows, iter_table
-from .tomlfile import as_number, read_toml, refuse_unknown_keys
 from .trial import (
     ACC,
     DISTANCE_COLUMNS,
-    FORMAT,
     GYR,
     GYRO_DEG_S_THRESHOLD,
     MAG,
-        QUAT,
+    MAX_ACC_M_S2,
+    MAX_DISTANCE_M,
+    MAX_GYR_RAD_S,
+    MAX_MAG,
+    QUAT,
     REFERENCE_START_FRAMES,
-    UNIT_QUAT_TOLERANCE,
+    TrialFiles,
     _check_time,
     _check_unit_quaternions,
     _columns,
     _fill_short_gaps,
     read_reference,
+    read_trial_files,
 )
 
 TIME_TOLERANCE_S = 1e-6
 """Sample times of the files may differ by this much, s (as :func:`ckf_pin.trial.read_trial`)."""
-
-
-@dataclass
-class TrialFiles:
-    """What ``trial.toml`` says, without reading the data files.
-
-    Attributes
-    ----------
-    directory : Path
-    sampling_rate_hz : float
-    sensor_files : dict
-        Per sensor, the path of its table.
-    segment_from_sensor, position_m : dict
-        Per sensor, the stated mounting (3 x 3) and position (segment frame, m), or None.
-    distance_file : Path or None
-    distance_sigma_m : float or None
-        The ranging system's stated noise, m.
-    reference_file : Path or None
-    model_path : Path or None
-    """
-
-    directory: Path
-    sampling_rate_hz: float
-    sensor_files: dict[str, Path]
-    segment_from_sensor: dict[str, np.ndarray | None] = field(default_factory=dict)
-    position_m: dict[str, np.ndarray | None] = field(default_factory=dict)
-    distance_file: Path | None = None
-    distance_sigma_m: float | None = None
-    reference_file: Path | None = None
-    model_path: Path | None = None
-
-    @property
-    def path(self) -> Path:
-        """The trial directory (as :attr:`ckf_pin.trial.Trial.path`)."""
-        return self.directory
-
-
-def read_trial_files(directory: str | Path) -> TrialFiles:
-    """``trial.toml`` of a trial with its three sensors, validated as :func:`ckf_pin.trial.read_trial` does.
-
-    Raises
-    ------
-    InputError
-    """
-    directory = Path(directory)
-    toml_path = directory / "trial.toml"
-    if not directory.is_dir():
-        raise InputError(str(directory), "directory", "trial directory not found")
-    meta = read_toml(toml_path, "not found; every trial needs trial.toml")
-    if meta.get("format") != FORMAT:
-        raise InputError(str(toml_path), "format", f"expected {FORMAT!r}, got {meta.get('format')!r}")
-    rate = meta.get("sampling_rate_hz")
-    if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
-        raise InputError(str(toml_path), "sampling_rate_hz", f"expected a positive number (Hz), got {rate!r}")
-    sensors_meta = meta.get("sensors", {})
-    refuse_unknown_keys(toml_path, sensors_meta, SENSORS, prefix="sensors.", noun="sensor name")
-    files = TrialFiles(directory, float(rate), {})
-    for sensor in SENSORS:
-        if sensor not in sensors_meta:
-            raise InputError(str(toml_path), f"sensors.{sensor}",
-                             f"missing; a trial needs the sensors {', '.join(SENSORS)}")
-        smeta = sensors_meta[sensor]
-        path = directory / str(smeta.get("file", f"{sensor}.csv"))
-        if not path.is_file():
-            raise InputError(str(path), "file", f"not found (sensor {sensor})")
-        files.sensor_files[sensor] = path
-        mount = None
-        if "segment_from_sensor" in smeta:
-            q = np.asarray(smeta["segment_from_sensor"], dtype=float)
-            if q.shape != (4,) or abs(np.linalg.norm(q) - 1.0) > UNIT_QUAT_TOLERANCE:
-                raise InputError(str(toml_path), f"sensors.{sensor}.segment_from_sensor",
-                                 f"expected a unit quaternion [w, x, y, z], got {smeta['segment_from_sensor']!r}")
-            mount = quat_wxyz_to_matrix(q)
-        position = None
-        if "position_m" in smeta:
-            position = np.asarray(smeta["position_m"], dtype=float)
-            if position.shape != (3,) or not np.all(np.isfinite(position)):
-                raise InputError(str(toml_path), f"sensors.{sensor}.position_m",
-                                 f"expected [x, y, z] in metres, got {smeta['position_m']!r}")
-        files.segment_from_sensor[sensor] = mount
-        files.position_m[sensor] = position
-    if "distances" in meta:
-        dmeta = meta["distances"]
-        files.distance_file = directory / str(dmeta.get("file", "distances.csv"))
-        sigma = dmeta.get("sigma_m")
-        files.distance_sigma_m = (None if sigma is None else
-                                  as_number(toml_path, "distances.sigma_m", sigma, minimum=0.0, unit="m"))
-    if "reference" in meta:
-        files.reference_file = directory / str(meta["reference"].get("file", "reference.csv"))
-    if "subject" in meta and "model" in meta["subject"]:
-        files.model_path = (directory / str(meta["subject"]["model"])).resolve()
-    return files
 
 
 # --------------------------------------------------------------------------- aligned, validated chunks
@@ -291,6 +202,7 @@ class _ChunkReader:
             path = self.files.sensor_files[sensor]
             header = self._readers[sensor].header
             assert header is not None
+            check_table_cells(path, header, data, first)
             time_s = _columns(path, header, data, ("time_s",))[:, 0]
             prev = self._previous.get(sensor)
             if prev is not None:
@@ -310,6 +222,8 @@ class _ChunkReader:
                 if cols is None:
                     values[label] = None
                     continue
+                if label == "acc":
+                    check_range(path, names, cols, MAX_ACC_M_S2, "m/s²", first_row=first)
                 if prev is not None:
                     key = {"acc": slice(1, 4), "gyr": slice(4, 7), "quat": slice(7, 11)}[label]
                     filled, k = _fill_short_gaps(path, label, np.concatenate([prev[None, key], cols]), first - 1)
@@ -323,10 +237,18 @@ class _ChunkReader:
             acc_s, gyr_s, quat_s = values["acc"], values["gyr"], values["quat"]
             assert acc_s is not None and gyr_s is not None
             acc[sensor], gyr[sensor], quat[sensor] = acc_s, gyr_s, quat_s
-            mag[sensor] = _columns(path, header, data, MAG, required=False)
+            mag_s = _columns(path, header, data, MAG, required=False)
+            if mag_s is not None:
+                check_range(path, MAG, mag_s, MAX_MAG, "µT", first_row=first)
+            mag[sensor] = mag_s
             self.interpolated[sensor] += max(counts[:2])
-            if first == 0:
+            if first == 0:  # whole-signal checks on the first chunk (the whole file when it fits in one)
+                check_not_constant(path, "acc_x, acc_y, acc_z", acc[sensor])
+                check_not_constant(path, "gyr_x, gyr_y, gyr_z", gyr[sensor])
                 _check_units(path, acc[sensor], gyr[sensor])
+            check_range(path, GYR, gyr[sensor], MAX_GYR_RAD_S, "rad/s", first_row=first)  # after the deg/s hint
+            if final:
+                check_min_samples(path, first + len(time_s), rate)
             last_quat = np.full(4, np.nan) if quat_s is None else quat_s[-1]
             self._previous[sensor] = np.concatenate([[time_s[-1]], acc[sensor][-1], gyr[sensor][-1], last_quat])
         assert time_ref is not None
@@ -334,14 +256,17 @@ class _ChunkReader:
         if d_raw is not None:
             d_path = self.files.distance_file
             assert d_path is not None and self._dist is not None and self._dist.header is not None
+            check_table_cells(d_path, self._dist.header, d_raw, first)
             d_time = _columns(d_path, self._dist.header, d_raw, ("time_s",))[:, 0]
             dist = _columns(d_path, self._dist.header, d_raw, DISTANCE_COLUMNS)
             if np.max(np.abs(d_time - time_ref)) > TIME_TOLERANCE_S:
                 raise InputError(str(d_path), "time_s", "sample times differ from the IMUs'")
-            negative = np.flatnonzero(np.nan_to_num(dist, nan=0.0).min(axis=1) < 0)
+            negative = np.argwhere(np.nan_to_num(dist, nan=0.0) < 0)
             if negative.size:
-                raise InputError(str(d_path), f"row {negative[0] + 2 + first}",
-                                 "negative distance; expected metres >= 0")
+                r, c = negative[0]
+                raise InputError(str(d_path), f"{DISTANCE_COLUMNS[c]} (row {r + 2 + first})",
+                                 f"negative distance {dist[r, c]:g}; expected metres >= 0")
+            check_range(d_path, DISTANCE_COLUMNS, dist, MAX_DISTANCE_M, "m", first_row=first)
         return _Chunk(first, time_ref, acc, gyr, mag, quat, dist, final)
 
 
@@ -520,6 +445,8 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
             chunks += 1
             r_wi = _orientations(chunk, online, rate)
             if start is None:
+                if chunk.distances_m is not None and files.distance_file is not None:
+                    check_distance_values(files.distance_file, chunk.distances_m, model)
                 stated = {**files.segment_from_sensor, **(mounts or {})}
                 if reference_start is not None:
                     mountings = stated_or_model_mountings(model, stated)

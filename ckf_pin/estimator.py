@@ -61,6 +61,9 @@ PAPER_SIGMA2_ACC = 100.0
 """(m/s²)²: the paper's process noise, the causal filter's default."""
 SMOOTHED_SIGMA2_ACC = 100.0
 """(m/s²)²: the smoother's process noise."""
+CKF_3IMU_SIGMA2_ACC = 300.0
+"""(m/s²)²: CKF-3IMU's process noise, causal and smoothed (without distances the hard suite's best
+lies higher: 300 against 100 and 1000, docs/results/hard_selection.txt)."""
 SMOOTHED_DISTANCE_LOWPASS_HZ = 6.0
 """Hz: zero-phase low-pass of the distances before a smoothed run."""
 """Our defaults where the paper has none, chosen on the hard validation suite's trials (not its kept-aside ones):
@@ -100,8 +103,9 @@ class EstimatorSettings:
         that follows a standing start, zero-phase low-passed distances. "causal":
         nothing uses the future (what :class:`StreamingEstimator` gives).
     sigma2_acc : float or None
-        Process noise, (m/s²)² (None: the paper's 100 for the causal filter and
-        with ``paper``; :data:`SMOOTHED_SIGMA2_ACC` for the smoother).
+        Process noise, (m/s²)² (None: the paper's 100 with ``paper``;
+        :data:`CKF_3IMU_SIGMA2_ACC` for CKF-3IMU; for CKF-3IMU+D the paper's 100
+        causal and :data:`SMOOTHED_SIGMA2_ACC` smoothed).
     distance_lowpass_hz : float or None
         Zero-phase low-pass cut-off of the distances before use, Hz (smoothed mode only;
         None: :data:`SMOOTHED_DISTANCE_LOWPASS_HZ`, 0: off).
@@ -192,7 +196,12 @@ class EstimatorSettings:
             sigma = trial_sigma_dist_m if trial_sigma_dist_m is not None else DEFAULT_SIGMA_DIST_M
         sigma2 = self.sigma2_acc
         if sigma2 is None:
-            sigma2 = SMOOTHED_SIGMA2_ACC if self.mode == "smoothed" and not self.paper else PAPER_SIGMA2_ACC
+            if self.paper:
+                sigma2 = PAPER_SIGMA2_ACC
+            elif self.algorithm == "ckf-3imu":
+                sigma2 = CKF_3IMU_SIGMA2_ACC
+            else:
+                sigma2 = SMOOTHED_SIGMA2_ACC if self.mode == "smoothed" else PAPER_SIGMA2_ACC
         return FilterSettings(
             algorithm=self.algorithm,
             sigma2_acc=sigma2,

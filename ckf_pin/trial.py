@@ -348,6 +348,155 @@ def _file_of(toml_path: Path, directory: Path, table: dict, key: str, default: s
     return path
 
 
+@dataclass
+class TrialFiles:
+    """What ``trial.toml`` says, validated, without reading the data files.
+
+    Attributes
+    ----------
+    directory : Path
+    sampling_rate_hz : float
+    sensor_files : dict
+        Per sensor, the path of its table (a sensor whose entry or table is missing is absent
+        when sensors are not required).
+    segment_from_sensor, position_m : dict
+        Per sensor, the stated mounting (3 x 3) and position (segment frame, m), or None.
+    distance_file : Path or None
+    distance_sigma_m : float or None
+        The ranging system's stated noise, m.
+    reference_file : Path or None
+    model_path : Path or None
+    events_file : Path or None
+        ``[events] file``, else events.csv when it exists.
+    name, movement : str
+    """
+
+    directory: Path
+    sampling_rate_hz: float
+    sensor_files: dict[str, Path] = field(default_factory=dict)
+    segment_from_sensor: dict[str, np.ndarray | None] = field(default_factory=dict)
+    position_m: dict[str, np.ndarray | None] = field(default_factory=dict)
+    distance_file: Path | None = None
+    distance_sigma_m: float | None = None
+    reference_file: Path | None = None
+    model_path: Path | None = None
+    events_file: Path | None = None
+    name: str = ""
+    movement: str = ""
+
+    @property
+    def path(self) -> Path:
+        """The trial directory (as :attr:`Trial.path`)."""
+        return self.directory
+
+    @property
+    def toml_path(self) -> Path:
+        """The trial's ``trial.toml``."""
+        return self.directory / "trial.toml"
+
+
+def read_trial_files(directory: str | Path, require_sensors: bool = True) -> TrialFiles:
+    """``trial.toml`` of a trial, validated (every refusal that needs no data file), its files located.
+
+    The one reader of trial.toml: :func:`read_trial` and the chunked causal run
+    (:func:`ckf_pin.chunked.run_causal_chunked`) both start here.
+
+    Raises
+    ------
+    InputError
+        Unknown keys at every level, wrong types (booleans are not numbers), a missing or
+        out-of-range sampling rate, one file named for two sensors (or for a sensor and the
+        distances or reference), a missing sensor table (when required), a stated mounting that is
+        not a unit quaternion, a position beyond 0.5 m, an implausible ``distances.sigma_m``, a
+        subject model that does not exist.
+    """
+    from .checks import MAX_SENSOR_OFFSET_M
+
+    directory = Path(directory)
+    toml_path = directory / "trial.toml"
+    if not directory.is_dir():
+        raise InputError(str(directory), "directory", "trial directory not found")
+    meta = read_toml(toml_path, "not found; every trial needs trial.toml")
+    refuse_unknown_keys(toml_path, meta, TOP_KEYS)
+    if meta.get("format") != FORMAT:
+        raise InputError(str(toml_path), "format", f"expected {FORMAT!r}, got {meta.get('format')!r}")
+    if "sampling_rate_hz" not in meta:
+        raise InputError(str(toml_path), "sampling_rate_hz", "missing; expected the sampling rate (Hz)")
+    rate = as_number(toml_path, "sampling_rate_hz", meta["sampling_rate_hz"], positive=True, unit="Hz")
+    if rate > MAX_RATE_HZ:
+        raise InputError(str(toml_path), "sampling_rate_hz", f"{rate:g} Hz; expected at most {MAX_RATE_HZ:g} Hz")
+    name = as_string(toml_path, "name", meta.get("name", directory.name))
+    if "name" in meta and not name.strip():
+        raise InputError(str(toml_path), "name", "empty; expected the trial's name (or leave the key out)")
+    movement = as_string(toml_path, "movement", meta.get("movement", ""))
+    sensors_meta = as_table(toml_path, "sensors", meta.get("sensors", {}))
+    refuse_unknown_keys(toml_path, sensors_meta, SENSORS, prefix="sensors.", noun="sensor name")
+    for key, allowed in TABLE_KEYS.items():
+        if key in meta:
+            refuse_unknown_keys(toml_path, as_table(toml_path, key, meta[key]), allowed, prefix=f"{key}.")
+    out = TrialFiles(directory, rate, name=name, movement=movement)
+    files: dict[Path, str] = {}
+    for sensor in SENSORS:
+        if sensor not in sensors_meta:
+            if require_sensors:
+                raise InputError(str(toml_path), f"sensors.{sensor}",
+                                 f"missing; a trial needs the sensors {', '.join(SENSORS)}")
+            continue
+        smeta = as_table(toml_path, f"sensors.{sensor}", sensors_meta[sensor])
+        refuse_unknown_keys(toml_path, smeta, SENSOR_KEYS, prefix=f"sensors.{sensor}.")
+        path = _file_of(toml_path, directory, smeta, f"sensors.{sensor}", f"{sensor}.csv", files)
+        if not path.is_file():
+            if require_sensors:
+                raise InputError(str(path), "file", f"not found (sensor {sensor})")
+            continue
+        mount = None
+        if "segment_from_sensor" in smeta:
+            field_name = f"sensors.{sensor}.segment_from_sensor"
+            q = np.asarray(as_vector(toml_path, field_name, smeta["segment_from_sensor"], 4))
+            if abs(np.linalg.norm(q) - 1.0) > UNIT_QUAT_TOLERANCE:
+                raise InputError(str(toml_path), field_name,
+                                 f"expected a unit quaternion [w, x, y, z], got {smeta['segment_from_sensor']!r}")
+            mount = quat_wxyz_to_matrix(q / np.linalg.norm(q))
+        position = None
+        if "position_m" in smeta:
+            position = np.asarray(as_vector(toml_path, f"sensors.{sensor}.position_m", smeta["position_m"], 3,
+                                            unit="m"))
+            if np.linalg.norm(position) > MAX_SENSOR_OFFSET_M:
+                raise InputError(str(toml_path), f"sensors.{sensor}.position_m",
+                                 f"{position.tolist()} is {np.linalg.norm(position):.3g} m from the segment origin; "
+                                 f"expected at most {MAX_SENSOR_OFFSET_M:g} m (metres, not mm)")
+        out.sensor_files[sensor] = path
+        out.segment_from_sensor[sensor] = mount
+        out.position_m[sensor] = position
+    if "distances" in meta:
+        dmeta = meta["distances"]
+        out.distance_file = _file_of(toml_path, directory, dmeta, "distances", "distances.csv", files)
+        sigma = dmeta.get("sigma_m")
+        out.distance_sigma_m = (None if sigma is None else
+                                as_number(toml_path, "distances.sigma_m", sigma, minimum=0.0, unit="m"))
+        if out.distance_sigma_m is not None and out.distance_sigma_m > MAX_SIGMA_M:
+            raise InputError(str(toml_path), "distances.sigma_m",
+                             f"{out.distance_sigma_m:g} m; expected at most {MAX_SIGMA_M:g} m (metres, not mm)")
+    if "reference" in meta:
+        out.reference_file = _file_of(toml_path, directory, meta["reference"], "reference", "reference.csv", files)
+    if "subject" in meta and "model" in meta["subject"]:
+        model = as_string(toml_path, "subject.model", meta["subject"]["model"])
+        if not model.strip():
+            raise InputError(str(toml_path), "subject.model", "empty; expected the subject URDF's path")
+        out.model_path = (directory / model).resolve()
+        if not out.model_path.is_file():
+            raise InputError(str(toml_path), "subject.model", f"{model!r}: {out.model_path} not found; expected "
+                             "the subject URDF's path relative to the trial directory")
+    if "events" in meta:
+        emeta = meta["events"]
+        if not isinstance(emeta, dict):
+            raise InputError(str(toml_path), "events", f"expected a table [events] with file = ..., got {emeta!r}")
+        out.events_file = directory / str(emeta.get("file", EVENTS_FILE))
+    elif (directory / EVENTS_FILE).is_file():
+        out.events_file = directory / EVENTS_FILE
+    return out
+
+
 def read_trial(directory: str | Path, require_sensors: bool = True, reference: ReferenceReading = "all") -> Trial:
     """Read and validate a trial directory.
 
@@ -372,45 +521,12 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
     """
     from .checks import check_min_samples, check_not_constant, check_range, read_table
 
-    directory = Path(directory)
-    toml_path = directory / "trial.toml"
-    if not directory.is_dir():
-        raise InputError(str(directory), "directory", "trial directory not found")
-    meta = read_toml(toml_path, "not found; every trial needs trial.toml")
-    refuse_unknown_keys(toml_path, meta, TOP_KEYS)
-    if meta.get("format") != FORMAT:
-        raise InputError(str(toml_path), "format", f"expected {FORMAT!r}, got {meta.get('format')!r}")
-    if "sampling_rate_hz" not in meta:
-        raise InputError(str(toml_path), "sampling_rate_hz", "missing; expected the sampling rate (Hz)")
-    rate = as_number(toml_path, "sampling_rate_hz", meta["sampling_rate_hz"], positive=True, unit="Hz")
-    if rate > MAX_RATE_HZ:
-        raise InputError(str(toml_path), "sampling_rate_hz", f"{rate:g} Hz; expected at most {MAX_RATE_HZ:g} Hz")
-    name = as_string(toml_path, "name", meta.get("name", directory.name))
-    if "name" in meta and not name.strip():
-        raise InputError(str(toml_path), "name", "empty; expected the trial's name (or leave the key out)")
-    movement = as_string(toml_path, "movement", meta.get("movement", ""))
-    sensors_meta = as_table(toml_path, "sensors", meta.get("sensors", {}))
-    refuse_unknown_keys(toml_path, sensors_meta, SENSORS, prefix="sensors.", noun="sensor name")
-    for key, allowed in TABLE_KEYS.items():
-        if key in meta:
-            refuse_unknown_keys(toml_path, as_table(toml_path, key, meta[key]), allowed, prefix=f"{key}.")
-    files: dict[Path, str] = {}
-    trial = Trial(time_s=np.empty(0), sampling_rate_hz=rate, name=name, movement=movement, path=directory)
+    meta = read_trial_files(directory, require_sensors)
+    directory, toml_path, rate = meta.directory, meta.toml_path, meta.sampling_rate_hz
+    trial = Trial(time_s=np.empty(0), sampling_rate_hz=rate, name=meta.name, movement=meta.movement, path=directory)
     time_ref: np.ndarray | None = None
     time_source = toml_path  # the file time_ref came from
-    for sensor in SENSORS:
-        if sensor not in sensors_meta:
-            if require_sensors:
-                raise InputError(str(toml_path), f"sensors.{sensor}",
-                                 f"missing; a trial needs the sensors {', '.join(SENSORS)}")
-            continue
-        smeta = as_table(toml_path, f"sensors.{sensor}", sensors_meta[sensor])
-        refuse_unknown_keys(toml_path, smeta, SENSOR_KEYS, prefix=f"sensors.{sensor}.")
-        csv_path = _file_of(toml_path, directory, smeta, f"sensors.{sensor}", f"{sensor}.csv", files)
-        if not csv_path.is_file():
-            if require_sensors:
-                raise InputError(str(csv_path), "file", f"not found (sensor {sensor})")
-            continue
+    for sensor, csv_path in meta.sensor_files.items():
         header, data = read_table(csv_path)
         time_s = _columns(csv_path, header, data, ("time_s",))[:, 0]
         _check_time(csv_path, time_s, rate)
@@ -448,29 +564,12 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
             raise InputError(str(csv_path), "acc_x, acc_y, acc_z",
                              f"median |acc| is {acc_median:.3g}; expected specific force in m/s² "
                              "(about 9.81 at rest; values near 1 are in g)")
-        mount = None
-        if "segment_from_sensor" in smeta:
-            field_name = f"sensors.{sensor}.segment_from_sensor"
-            q = np.asarray(as_vector(toml_path, field_name, smeta["segment_from_sensor"], 4))
-            if abs(np.linalg.norm(q) - 1.0) > UNIT_QUAT_TOLERANCE:
-                raise InputError(str(toml_path), field_name,
-                                 f"expected a unit quaternion [w, x, y, z], got {smeta['segment_from_sensor']!r}")
-            mount = quat_wxyz_to_matrix(q / np.linalg.norm(q))
-        position = None
-        if "position_m" in smeta:
-            position = np.asarray(as_vector(toml_path, f"sensors.{sensor}.position_m", smeta["position_m"], 3,
-                                            unit="m"))
-            from .checks import MAX_SENSOR_OFFSET_M
-            if np.linalg.norm(position) > MAX_SENSOR_OFFSET_M:
-                raise InputError(str(toml_path), f"sensors.{sensor}.position_m",
-                                 f"{position.tolist()} is {np.linalg.norm(position):.3g} m from the segment origin; "
-                                 f"expected at most {MAX_SENSOR_OFFSET_M:g} m (metres, not mm)")
         trial.sensors[sensor] = SensorRecording(acc=acc, gyr=gyr, mag=mag, quat_wxyz=quat,
-                                                segment_from_sensor=mount, position_m=position,
+                                                segment_from_sensor=meta.segment_from_sensor[sensor],
+                                                position_m=meta.position_m[sensor],
                                                 interpolated_samples=max(n_acc, n_gyr))
-    if "distances" in meta:
-        dmeta = meta["distances"]
-        d_path = _file_of(toml_path, directory, dmeta, "distances", "distances.csv", files)
+    if meta.distance_file is not None:
+        d_path = meta.distance_file
         header, data = read_table(d_path)
         d_time = _columns(d_path, header, data, ("time_s",))[:, 0]
         dist = _columns(d_path, header, data, DISTANCE_COLUMNS)
@@ -490,16 +589,11 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
         check_range(d_path, DISTANCE_COLUMNS, dist, MAX_DISTANCE_M, "m")
         trial.distances_m = dist
         trial.distances_path = d_path
-        sigma = dmeta.get("sigma_m")
-        trial.distance_sigma_m = (None if sigma is None else
-                                  as_number(toml_path, "distances.sigma_m", sigma, minimum=0.0, unit="m"))
-        if trial.distance_sigma_m is not None and trial.distance_sigma_m > MAX_SIGMA_M:
-            raise InputError(str(toml_path), "distances.sigma_m",
-                             f"{trial.distance_sigma_m:g} m; expected at most {MAX_SIGMA_M:g} m (metres, not mm)")
+        trial.distance_sigma_m = meta.distance_sigma_m
     if reference not in ("all", "start", "none"):
         raise ValueError(f"reference must be 'all', 'start' or 'none', got {reference!r}")
-    if "reference" in meta and (reference == "all" or (reference == "start" and time_ref is not None)):
-        r_path = _file_of(toml_path, directory, meta["reference"], "reference", "reference.csv", files)
+    if meta.reference_file is not None and (reference == "all" or (reference == "start" and time_ref is not None)):
+        r_path = meta.reference_file
         if reference == "all":
             ref_time, trial.reference = read_reference(r_path, rate)
             n_ref = len(ref_time)
@@ -515,21 +609,9 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
             raise InputError(str(r_path), "rows", f"{n_ref} samples, but the IMUs have {len(time_ref)}")
         elif np.max(np.abs(ref_time - time_ref[:len(ref_time)])) > 1e-6:
             raise InputError(str(r_path), "time_s", "sample times differ from the IMUs'")
-    if "subject" in meta and "model" in meta["subject"]:
-        model = as_string(toml_path, "subject.model", meta["subject"]["model"])
-        if not model.strip():
-            raise InputError(str(toml_path), "subject.model", "empty; expected the subject URDF's path")
-        trial.model_path = (directory / model).resolve()
-        if not trial.model_path.is_file():
-            raise InputError(str(toml_path), "subject.model", f"{model!r}: {trial.model_path} not found; expected "
-                             "the subject URDF's path relative to the trial directory")
-    if "events" in meta:
-        emeta = meta["events"]
-        if not isinstance(emeta, dict):
-            raise InputError(str(toml_path), "events", f"expected a table [events] with file = ..., got {emeta!r}")
-        trial.events = read_events(directory / str(emeta.get("file", EVENTS_FILE)))
-    elif (directory / EVENTS_FILE).is_file():
-        trial.events = read_events(directory / EVENTS_FILE)
+    trial.model_path = meta.model_path
+    if meta.events_file is not None:
+        trial.events = read_events(meta.events_file)
     if time_ref is None:
         raise InputError(str(toml_path), "sensors", "no sensor or reference data in this trial")
     trial.time_s = time_ref

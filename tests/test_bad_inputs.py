@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -518,6 +519,10 @@ case("c3d-missing", ["import-c3d", "{ws}/gone.c3d", "-o", "{ws}/c"], "gone.c3d",
 case("c3d-no-markers", ["import-c3d", "{ws}/rec.c3d", "-o", "{ws}/c"], "rec.c3d", "POINT:LABELS")
 
 
+# the chunked causal path (`run --causal`) reads trials its own way: every refusal of `run` holds there too
+CASES += [Case(f"{c.id}-causal", RUN + ["--causal"], c.expect, c.setup) for c in list(CASES) if c.argv is RUN]
+
+
 def test_enough_cases_over_every_command():
     assert len(CASES) >= 120
     assert len({c.id for c in CASES}) == len(CASES)
@@ -738,8 +743,9 @@ def test_mutated_trial_toml_refused_or_read_exactly(small_trial, line, value, ki
     assert got.sampling_rate_hz == original.sampling_rate_hz
     if kind == "drop":  # an optional key dropped: its default
         assert got.name in (original.name, "trial") and got.movement in (original.movement, "")
-    else:
-        assert (got.name, got.movement) == (original.name, original.movement)
+    else:  # what the mutated file says (a byte may land inside the name's string: "walk=seed0" is a name)
+        written = tomllib.loads(data.decode())
+        assert (got.name, got.movement) == (written.get("name", "trial"), written.get("movement", ""))
     assert got.model_path == model_there or got.model_path is None
     assert got.distance_sigma_m == original.distance_sigma_m or got.distance_sigma_m is None
     for name, rec in original.sensors.items():

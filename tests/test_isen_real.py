@@ -35,7 +35,7 @@ def test_isen_import_agrees_with_the_vendors_orientations(isen):
 
 def test_isen_import_is_plausible_and_agrees_with_vendor(isen):
     mod, data = isen
-    res = mod.run(data)  # mounting from the data: standing tilt + swing axis
+    res = mod.run(data)  # no stated mounting: the standing start finds them (tilt + swing axis)
     trial = res["trial"]
     assert trial.sampling_rate_hz == 200.0 and abs(trial.time_s[-1] - 36.38) < 0.01
     rest = slice(0, 400)  # the recording starts with 7 s of quiet standing
@@ -44,7 +44,7 @@ def test_isen_import_is_plausible_and_agrees_with_vendor(isen):
         assert np.max(np.linalg.norm(rec.gyr[rest], axis=1)) < 0.05, name  # rad/s: deg/s converted
         peak = np.max(np.linalg.norm(rec.gyr, axis=1))
         assert 3.0 < peak < 35.0, name
-        # the derived mounting is near the stated placement (sacrum / front of the shin)
+        # the mounting the standing start found is near the stated placement (sacrum / front of the shin)
         assert mod.mounting_angle_deg(res["mountings"][name], mod.NOMINAL_MOUNTING[name]) < 25.0, name
     assert all(s.dropped_packets == 0 and s.gaps.n_gaps == 0 for s in res["report"].sensors)
     # orientation-only check (measured CC 0.987 / 0.990, RMSE 3.3 / 3.3 deg; docs/results/isen.txt)
