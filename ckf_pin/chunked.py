@@ -33,6 +33,7 @@ import numpy as np
 from .checks import check_distance_values, check_min_samples, check_not_constant, check_range, check_table_cells
 from .conventions import SENSORS, STANDARD_GRAVITY, quat_wxyz_to_matrix
 from .errors import InputError
+from .progress import LONG_TRIAL_FRAMES
 from .tableio import DEFAULT_CHUNK_ROWS, TableWriter, count_rows, iter_table
 from .trial import (
     ACC,
@@ -283,8 +284,8 @@ def _check_units(path: Path, acc: np.ndarray, gyr: np.ndarray) -> None:
 
 
 # --------------------------------------------------------------------------- the run
-PROGRESS_MIN_FRAMES = 60000
-"""A progress bar is shown on trials of at least this many frames (10 minutes at 100 Hz)."""
+PROGRESS_MIN_FRAMES = LONG_TRIAL_FRAMES
+"""A progress bar is shown on trials of at least this many frames (:data:`ckf_pin.progress.LONG_TRIAL_FRAMES`)."""
 
 
 @dataclass

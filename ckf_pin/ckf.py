@@ -1078,10 +1078,9 @@ class ConstrainedKalmanFilter:
         geo = np.ascontiguousarray(geo, dtype=float)
         states, pdiag = np.empty((n, N_STATE)), np.empty((n, N_STATE))
         empty_x, empty_p = np.empty((0, N_STATE)), np.empty((0, N_STATE, N_STATE))
-        bar = None
-        if progress and n > 2 * chunk:
-            from tqdm import tqdm
-            bar = tqdm(total=n, desc="ckf", unit="frame", unit_scale=True, leave=False)
+        from .progress import progress_bar
+
+        bar = progress_bar(progress, n, n, "ckf")
         for k0 in range(0, n, chunk):
             k1 = min(n, k0 + chunk)
             done = run_filter(k0, k1, self.x, self.P, u, flags, dist, geo, self.knee_limits_rad, self.core, self.dt,
@@ -1089,10 +1088,8 @@ class ConstrainedKalmanFilter:
                               empty_p, empty_x, empty_p, self.k)
             if done != k1:
                 raise FloatingPointError(f"state became non-finite at sample {done}")
-            if bar is not None:
-                bar.update(k1 - k0)
-        if bar is not None:
-            bar.close()
+            bar.update(k1 - k0)
+        bar.close()
         self.k += n
         return states, pdiag
 

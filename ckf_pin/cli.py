@@ -426,7 +426,8 @@ def _run_run(args: argparse.Namespace) -> int:
         print(f"wrote {args.output}: {run.n_samples} samples, {run.mode}; counters {run.counters}")
         return 0
     # the reference initialisation needs only the reference's first frames
-    trial = read_trial(args.trial, reference="start" if args.init == "reference" else "none")
+    trial = read_trial(args.trial, reference="start" if args.init == "reference" else "none",
+                       progress=not args.no_progress)
     _output_file(args.output, inputs + [trial.model_path], args.force)
     model = _load_model(args.model, trial)
     check_distances(trial, model)
@@ -435,7 +436,7 @@ def _run_run(args: argparse.Namespace) -> int:
 
         trial = apply_mounts(trial, mounts)
     result = Estimator(settings, progress=not args.no_progress).estimate(trial, model)
-    write_estimate(args.output, result)  # atomic
+    write_estimate(args.output, result, progress=not args.no_progress)  # atomic
     for note in result.notes:
         print(f"note: {note}")
     print(f"wrote {args.output}: {len(result.time_s)} samples, {result.mode}; counters {result.counters}")

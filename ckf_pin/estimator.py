@@ -331,18 +331,23 @@ class PreparedTrial:
     notes: list[str]
 
 
-def _sensor_to_world(trial: Trial, mode: OrientationMode) -> dict[str, np.ndarray]:
+def _sensor_to_world(trial: Trial, mode: OrientationMode, progress: bool = False) -> dict[str, np.ndarray]:
+    from .progress import progress_bar
+
     out = {}
-    for sensor in SENSORS:
-        rec = trial.sensors[sensor]
-        quat = rec.quat_wxyz if rec.quat_wxyz is not None else orientation_from_imu(
-            rec.acc, rec.gyr, rec.mag, trial.sampling_rate_hz, mode=mode)
-        out[sensor] = quat_wxyz_to_matrix(quat)
+    with progress_bar(progress, len(trial.time_s), len(SENSORS), "orientation", unit="sensor") as bar:
+        for sensor in SENSORS:
+            rec = trial.sensors[sensor]
+            quat = rec.quat_wxyz if rec.quat_wxyz is not None else orientation_from_imu(
+                rec.acc, rec.gyr, rec.mag, trial.sampling_rate_hz, mode=mode)
+            out[sensor] = quat_wxyz_to_matrix(quat)
+            bar.update(1)
     return out
 
 
-def prepare_trial(trial: Trial, model: SubjectModel, settings: EstimatorSettings) -> PreparedTrial:
-    """Orientations, initialisation, pre-processing and leg geometry of a whole trial."""
+def prepare_trial(trial: Trial, model: SubjectModel, settings: EstimatorSettings,
+                  progress: bool = False) -> PreparedTrial:
+    """Orientations, initialisation, pre-processing and leg geometry of a whole trial (``progress``: bars)."""
     source = str(trial.path or "trial")
     for sensor in SENSORS:
         if sensor not in trial.sensors:
@@ -352,7 +357,7 @@ def prepare_trial(trial: Trial, model: SubjectModel, settings: EstimatorSettings
         raise InputError(source, "distances",
                          "CKF-3IMU+D needs distances.csv; use --algorithm ckf-3imu for trials without distances")
     rate = trial.sampling_rate_hz
-    r_wi = _sensor_to_world(trial, settings.orientation)
+    r_wi = _sensor_to_world(trial, settings.orientation, progress)
     stated = {s: trial.sensors[s].segment_from_sensor for s in SENSORS}
     reference_start = None
     mount_notes: list[str] = []
@@ -407,7 +412,7 @@ class Estimator:
 
     def estimate(self, trial: Trial, model: SubjectModel) -> EstimationResult:
         """Run the estimator over a whole trial (smoothed or causal: ``settings.mode``)."""
-        prepared = prepare_trial(trial, model, self.settings)
+        prepared = prepare_trial(trial, model, self.settings, self.progress)
         kf = build_filter(self.settings, prepared.start, trial.sampling_rate_hz, trial.distance_sigma_m)
         geo = pack_geometry(prepared.geometry)
         pre = prepared.pre
@@ -731,21 +736,24 @@ def estimate_columns(time_s: np.ndarray, pose: Reference, joint_angles: dict[str
     return reference_columns(time_s, pose.points_world, pose.rotations_world, extra, pose.foot_stationary)
 
 
-def write_estimate(path: str | Path, result: EstimationResult) -> None:
+def write_estimate(path: str | Path, result: EstimationResult, progress: bool = False) -> None:
     """Write an estimate (CSV, or Parquet by a ``.parquet`` suffix; atomically) in the reference layout.
 
-    With joint angles (deg), step flags and the mode column (:func:`estimate_columns`).
+    With joint angles (deg), step flags and the mode column (:func:`estimate_columns`);
+    ``progress``: a bar on long trials.
     """
+    from .progress import progress_bar
     from .tableio import DEFAULT_CHUNK_ROWS, TableWriter
 
     n = len(result.time_s)
     names = list(estimate_columns(result.time_s[:1], _pose_slice(result.pose, 0, 1),
                                   {k: v[:1] for k, v in result.joint_angles_rad.items()}, result.mode))
-    with TableWriter(Path(path), names) as writer:  # one slice of columns at a time: memory flat in length
-        for lo in range(0, max(n, 1), DEFAULT_CHUNK_ROWS):
+    with TableWriter(Path(path), names) as writer, progress_bar(progress, n, n, "write") as bar:
+        for lo in range(0, max(n, 1), DEFAULT_CHUNK_ROWS):  # one slice of columns at a time: memory flat in length
             hi = min(n, lo + DEFAULT_CHUNK_ROWS)
             writer.write(estimate_columns(result.time_s[lo:hi], _pose_slice(result.pose, lo, hi),
                                           {k: v[lo:hi] for k, v in result.joint_angles_rad.items()}, result.mode))
+            bar.update(hi - lo)
 
 
 def _pose_slice(pose: Reference, lo: int, hi: int) -> Reference:

@@ -133,10 +133,9 @@ def smooth(kf: ConstrainedKalmanFilter, u: np.ndarray, foot_stationary: np.ndarr
     checkpoints = []
     states, pdiag = np.empty((n, N_STATE)), np.empty((n, N_STATE))
     empty_x, empty_p = np.empty((0, N_STATE)), np.empty((0, N_STATE, N_STATE))
-    bar = None
-    if progress and n > 40000:
-        from tqdm import tqdm
-        bar = tqdm(total=2 * n, desc="smoother", unit="frame", unit_scale=True, leave=False)
+    from .progress import progress_bar
+
+    bar = progress_bar(progress, n, 2 * n, "smoother")
     for k0 in starts:
         k1 = min(n, k0 + window)
         checkpoints.append((kf.x.copy(), kf.P.copy(), kf.workspace.rejected_streak.copy()))
@@ -144,8 +143,7 @@ def smooth(kf: ConstrainedKalmanFilter, u: np.ndarray, foot_stationary: np.ndarr
                           kf.pelvis_z0, kf.workspace, kf.counters, states, pdiag, empty_x, empty_p, empty_x, empty_p)
         if done != k1:
             raise FloatingPointError(f"state became non-finite at sample {done}")
-        if bar is not None:
-            bar.update(k1 - k0)
+        bar.update(k1 - k0)
     kf.k += n
     smoothed = np.empty((n, N_STATE))
     st_back = smoother_settings(kf.core)
@@ -170,8 +168,6 @@ def smooth(kf: ConstrainedKalmanFilter, u: np.ndarray, foot_stationary: np.ndarr
                    smoothed[k1] if has_next else np.zeros(N_STATE), has_next, kf.dt, geo, kf.knee_limits_rad,
                    st_back, ws, back_counters, smoothed, chol)
         x_prior_next, P_prior_next = x_prior[0].copy(), P_prior[0].copy()
-        if bar is not None:
-            bar.update(k1 - k0)
-    if bar is not None:
-        bar.close()
+        bar.update(k1 - k0)
+    bar.close()
     return smoothed, states, pdiag, back_counters

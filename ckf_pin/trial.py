@@ -497,7 +497,8 @@ def read_trial_files(directory: str | Path, require_sensors: bool = True) -> Tri
     return out
 
 
-def read_trial(directory: str | Path, require_sensors: bool = True, reference: ReferenceReading = "all") -> Trial:
+def read_trial(directory: str | Path, require_sensors: bool = True, reference: ReferenceReading = "all",
+               progress: bool = False) -> Trial:
     """Read and validate a trial directory.
 
     Parameters
@@ -510,6 +511,8 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
         (what the reference initialisation needs: ``trial.reference`` then holds
         those frames without flags, ``trial.reference_partial`` is True, and the
         file's rows are counted, not parsed); or none (``trial.reference`` is None).
+    progress : bool
+        A bar over the files on long trials.
 
     Raises
     ------
@@ -520,9 +523,14 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
         (deg/s, g), too few samples.
     """
     from .checks import check_min_samples, check_not_constant, check_range, read_table
+    from .progress import progress_bar
 
     meta = read_trial_files(directory, require_sensors)
     directory, toml_path, rate = meta.directory, meta.toml_path, meta.sampling_rate_hz
+    n_files = len(meta.sensor_files) + (meta.distance_file is not None) + (meta.reference_file is not None
+                                                                            and reference != "none")
+    frames = count_rows(next(iter(meta.sensor_files.values()))) if progress and meta.sensor_files else 0
+    bar = progress_bar(progress, frames, n_files, "read", unit="file")
     trial = Trial(time_s=np.empty(0), sampling_rate_hz=rate, name=meta.name, movement=meta.movement, path=directory)
     time_ref: np.ndarray | None = None
     time_source = toml_path  # the file time_ref came from
@@ -568,6 +576,7 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
                                                 segment_from_sensor=meta.segment_from_sensor[sensor],
                                                 position_m=meta.position_m[sensor],
                                                 interpolated_samples=max(n_acc, n_gyr))
+        bar.update(1)
     if meta.distance_file is not None:
         d_path = meta.distance_file
         header, data = read_table(d_path)
@@ -590,6 +599,7 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
         trial.distances_m = dist
         trial.distances_path = d_path
         trial.distance_sigma_m = meta.distance_sigma_m
+        bar.update(1)
     if reference not in ("all", "start", "none"):
         raise ValueError(f"reference must be 'all', 'start' or 'none', got {reference!r}")
     if meta.reference_file is not None and (reference == "all" or (reference == "start" and time_ref is not None)):
@@ -609,6 +619,8 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
             raise InputError(str(r_path), "rows", f"{n_ref} samples, but the IMUs have {len(time_ref)}")
         elif np.max(np.abs(ref_time - time_ref[:len(ref_time)])) > 1e-6:
             raise InputError(str(r_path), "time_s", "sample times differ from the IMUs'")
+        bar.update(1)
+    bar.close()
     trial.model_path = meta.model_path
     if meta.events_file is not None:
         trial.events = read_events(meta.events_file)

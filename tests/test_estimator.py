@@ -217,15 +217,28 @@ def test_standing_start_finds_shank_sensors_mounted_along_the_shank(asymmetric_m
         assert abs(turned[joint] - prior[joint]) < 0.3, (joint, turned[joint], prior[joint])
 
 
-def test_long_trials_show_a_progress_bar(asymmetric_model, capsys):
-    from ckf_pin.movements import synthesize
+def test_long_trials_show_a_progress_bar(asymmetric_model, capsys, tmp_path):
+    """`ckf-pin run` on a 7.5-minute trial: bars over reading, orientation, smoothing and writing; none on 20 s."""
+    from ckf_pin.urdf import template_path
 
-    walk = synthesize("5-minute-walk", asymmetric_model, duration_s=450, seed=4)
-    sim = simulate_trial(walk.time_s, 100.0, walk.reference, asymmetric_model, SimulationSettings(sigma_dist_m=0.1))
-    result = Estimator(EstimatorSettings(), progress=True).estimate(sim, asymmetric_model)
-    assert np.all(np.isfinite(result.state))
+    from ckf_pin.movements import synthesize
+    from ckf_pin.trial import write_trial
+
+    for seconds, name in ((450, "long"), (20, "short")):
+        walk = synthesize("5-minute-walk", asymmetric_model, duration_s=seconds, seed=4)
+        sim = simulate_trial(walk.time_s, 100.0, walk.reference, asymmetric_model,
+                             SimulationSettings(sigma_dist_m=0.1))
+        sim.reference = walk.reference
+        write_trial(tmp_path / name, sim, model_file=str(template_path()))
+    capsys.readouterr()
+    assert main(["run", str(tmp_path / "long"), "-o", str(tmp_path / "long.csv")]) == 0
     err = capsys.readouterr().err
-    assert "smoother" in err and "frame" in err
+    for bar in ("read", "orientation", "smoother", "write"):
+        assert f"{bar}:" in err, (bar, err[-2000:])
+    assert "frame" in err
+    assert main(["run", str(tmp_path / "short"), "-o", str(tmp_path / "short.csv")]) == 0
+    err = capsys.readouterr().err
+    assert not any(f"{bar}:" in err for bar in ("read", "orientation", "smoother", "write")), err
 
 
 def test_trial_without_quaternions_uses_vqf(asymmetric_model):
