@@ -248,7 +248,7 @@ def format_results(res: dict, checks: dict, variants: dict[str, dict]) -> str:
               "between each variant's mountings and the stated placement (deg; the rest is the standing pose's tilt",
               "and the placement's own error):"]
     for name, v in variants.items():
-        lines.append(f"  {name:<58}" + ", ".join(
+        lines.append(f"  {name:<62}" + ", ".join(
             f"{k} {mounting_angle_deg(v['mountings'][k], NOMINAL_MOUNTING[k]):.1f}" for k in SENSOR_IDS))
     lines += ["",
               f"Estimator: {res['algorithm'].upper()} (smoothed), init = {res['init']} (quiet standing for the first",

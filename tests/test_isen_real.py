@@ -47,13 +47,13 @@ def test_isen_import_is_plausible_and_agrees_with_vendor(isen):
         # the mounting the standing start found is near the stated placement (sacrum / front of the shin)
         assert mod.mounting_angle_deg(res["mountings"][name], mod.NOMINAL_MOUNTING[name]) < 25.0, name
     assert all(s.dropped_packets == 0 and s.gaps.n_gaps == 0 for s in res["report"].sensors)
-    # orientation-only check (measured CC 0.987 / 0.990, RMSE 3.3 / 3.3 deg; docs/results/isen.txt)
+    # orientation-only check (measured CC 0.986 / 0.991, RMSE 3.3 / 3.2 deg; docs/results/isen.txt)
     for side in ("left", "right"):
         rmse, _, cc = res["pitch"][side]
         assert cc > 0.97 and rmse < 5.0, (side, res["pitch"])
-    # measured knee CC 0.893 / 0.870, hip 0.803 / 0.705; the target 0.9 is not quite reached
+    # measured knee CC 0.904 / 0.857, hip 0.816 / 0.674; the target 0.9 (mean) is not quite reached
     knee = [res["rows"][f"{side}_knee_flexion"] for side in ("left", "right")]
     assert min(k[2] for k in knee) > 0.84 and np.mean([k[2] for k in knee]) > 0.86, knee
-    assert max(k[1] for k in knee) < 20.0, knee  # bias-removed RMSE, deg (measured 16.4 / 17.8)
+    assert max(k[1] for k in knee) < 20.0, knee  # bias-removed RMSE, deg (measured 15.7 / 17.5)
     hip = [res["rows"][f"{side}_hip_flexion"][2] for side in ("left", "right")]
     assert min(hip) > 0.65, hip
