@@ -113,8 +113,11 @@ def baseline_env(commit: str) -> Iterator[dict]:
 
 
 def run_cmd(trial: Path, output: Path, causal: bool, baseline: bool = False) -> list[str]:
-    cmd = [sys.executable, "-m", "ckf_pin.cli"] if baseline else [str(Path(sys.executable).parent / "ckf-pin")]
-    return cmd + ["run", str(trial), "-o", str(output), "--no-progress"] + (["--causal"] if causal else [])
+    # -P: the baseline from PYTHONPATH, not the checkout in the working directory
+    cmd = [sys.executable, "-P", "-m", "ckf_pin.cli"] if baseline else [str(Path(sys.executable).parent / "ckf-pin")]
+    # --force: the warm-up run leaves the output (the baseline commit had no such flag and overwrote)
+    return (cmd + ["run", str(trial), "-o", str(output), "--no-progress"] + (["--causal"] if causal else [])
+            + ([] if baseline else ["--force"]))
 
 
 def best(cmd: list[str], env: dict | None = None, repeat: int = 2) -> tuple[float, float]:

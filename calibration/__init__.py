@@ -4,6 +4,7 @@ Importable as ``ckf_pin.calibration`` once the package is installed.
 """
 
 from .anthropometry import lengths_from_stature
+from .knee_alignment import knee_frontal_offsets_deg
 from .subject import SubjectDimensions, dimensions_from_inputs, dimensions_from_toml
 from .urdf_writer import build_robot, urdf_string, write_subject_urdf
 
@@ -12,6 +13,7 @@ __all__ = [
     "build_robot",
     "dimensions_from_inputs",
     "dimensions_from_toml",
+    "knee_frontal_offsets_deg",
     "lengths_from_stature",
     "urdf_string",
     "write_subject_urdf",

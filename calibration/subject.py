@@ -20,6 +20,9 @@ SEXES = ("male", "female")
 # almost surely a typo or a unit error (mm for m).
 from ckf_pin.checks import LIMITS_M, MAX_LEFT_RIGHT_DIFFERENCE, MAX_SENSOR_OFFSET_M, SEGMENT_TO_STATURE  # noqa: E402
 
+MAX_KNEE_FRONTAL_OFFSET_DEG = 30.0
+"""Largest accepted knee frontal offset, deg (varus/valgus alignment and frame definitions)."""
+
 
 def default_sensor_positions(shank_left_m: float, shank_right_m: float) -> dict[str, np.ndarray]:
     """Default IMU positions in their segment frames, metres.
@@ -52,6 +55,12 @@ class SubjectDimensions:
         Kept for plausibility checks and written into the URDF as a comment.
     name : str
         Robot name in the URDF.
+    knee_frontal_offset_deg : dict
+        ``{"left": ..., "right": ...}``, deg (missing: 0): the thigh's angle out of the shank's
+        sagittal plane, a rotation about the shank's x axis that holds at every flexion (the
+        hinge is about the shank's y); positive tilts the thigh towards the shank's +y (left).
+        Written as the roll of the knee joint's origin; measured by
+        :func:`ckf_pin.calibration.knee_frontal_offsets_deg`.
     """
 
     pelvis_width_m: float
@@ -61,6 +70,7 @@ class SubjectDimensions:
     stature_m: float | None = None
     sex: str | None = None
     name: str = "subject"
+    knee_frontal_offset_deg: dict[str, float] = field(default_factory=dict)
 
     def with_default_sensors(self) -> SubjectDimensions:
         """Fill in sensor positions that were not given."""
@@ -107,6 +117,13 @@ class SubjectDimensions:
                     source, f"left_{seg}/right_{seg}",
                     f"left {lengths['left']:g} m and right {lengths['right']:g} m differ by "
                     f"{100 * diff:.0f} %; at most {100 * MAX_LEFT_RIGHT_DIFFERENCE:.0f} % accepted")
+        for side, offset in self.knee_frontal_offset_deg.items():
+            if side not in ("left", "right"):
+                raise InputError(source, f"knee_frontal_offset_deg.{side}", "unknown side; expected left or right")
+            if (isinstance(offset, bool) or not isinstance(offset, (int, float)) or not math.isfinite(offset)
+                    or abs(offset) > MAX_KNEE_FRONTAL_OFFSET_DEG):
+                raise InputError(source, f"knee_frontal_offset_deg.{side}",
+                                 f"expected a finite angle within ±{MAX_KNEE_FRONTAL_OFFSET_DEG:g} deg, got {offset!r}")
         for sensor, pos in self.sensor_position_m.items():
             if sensor not in ("pelvis", "left_shank", "right_shank"):
                 raise InputError(source, f"sensor {sensor}",
@@ -135,6 +152,7 @@ def dimensions_from_inputs(
     sensor_position_m: dict[str, list[float]] | None = None,
     name: str = "subject",
     source: str = "command line",
+    knee_frontal_offset_deg: dict[str, float] | None = None,
 ) -> SubjectDimensions:
     """Combine anthropometric predictions and measured lengths.
 
@@ -179,6 +197,7 @@ def dimensions_from_inputs(
             "right": pick("right_shank", right_shank_m, shank_m, predicted_value=pred_shank),
         },
         sensor_position_m={k: np.asarray(v, dtype=float) for k, v in (sensor_position_m or {}).items()},
+        knee_frontal_offset_deg=dict(knee_frontal_offset_deg or {}),
         stature_m=height_m,
         sex=sex,
         name=name,
@@ -194,6 +213,7 @@ def _positive(source: str, name: str, value: float) -> None:
 SUBJECT_FILE_KEYS = {
     "name", "height_m", "sex", "pelvis_width_m", "thigh_m", "shank_m",
     "left_thigh_m", "right_thigh_m", "left_shank_m", "right_shank_m", "sensor_position_m",
+    "knee_frontal_offset_deg",
 }
 
 
@@ -223,4 +243,9 @@ def dimensions_from_toml(path: str | Path) -> SubjectDimensions:
                             noun="sensor name")
         data["sensor_position_m"] = {k: as_vector(path, f"sensor_position_m.{k}", v, 3, unit="m")
                                      for k, v in table.items()}
+    if "knee_frontal_offset_deg" in data:
+        table = as_table(path, "knee_frontal_offset_deg", data["knee_frontal_offset_deg"])
+        refuse_unknown_keys(path, table, ("left", "right"), prefix="knee_frontal_offset_deg.", noun="side")
+        data["knee_frontal_offset_deg"] = {k: as_number(path, f"knee_frontal_offset_deg.{k}", v, unit="deg")
+                                           for k, v in table.items()}
     return dimensions_from_inputs(source=str(path), **data)

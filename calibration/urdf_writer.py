@@ -55,6 +55,12 @@ def _translation(xyz) -> np.ndarray:
     return t
 
 
+def _roll(angle_rad: float) -> np.ndarray:
+    """Rotation about x by ``angle_rad``, (3, 3)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
 def _visual(name: str, geometry: yourdfpy.Geometry, xyz=(0, 0, 0), material=_BONE) -> yourdfpy.Visual:
     return yourdfpy.Visual(name=name, origin=_translation(xyz), geometry=geometry,
                            material=yourdfpy.Material(name=material.name))
@@ -117,9 +123,12 @@ def build_robot(dims: SubjectDimensions) -> yourdfpy.Robot:
         links.append(link)
         joints.append(joint)
         lo, hi = KNEE_RANGE_DEG
+        knee_origin = _translation((0.0, 0.0, -thigh))
+        # the knee's frontal offset: the shank frame rolled about x against the thigh (the hinge stays the shank's y)
+        knee_origin[:3, :3] = _roll(math.radians(dims.knee_frontal_offset_deg.get(side, 0.0)))
         joints.append(yourdfpy.Joint(
             name=f"{side}_knee_flexion", type="revolute", parent=f"{side}_thigh",
-            child=f"{side}_shank", origin=_translation((0.0, 0.0, -thigh)),
+            child=f"{side}_shank", origin=knee_origin,
             axis=np.array(KNEE_AXIS), limit=yourdfpy.Limit(
                 effort=300.0, velocity=20.0, lower=math.radians(lo), upper=math.radians(hi))))
         links.append(yourdfpy.Link(name=f"{side}_shank", visuals=[
@@ -151,7 +160,10 @@ def urdf_string(dims: SubjectDimensions) -> str:
                f"thigh_m(left,right)=({dims.thigh_m['left']:.6g},{dims.thigh_m['right']:.6g}) "
                f"shank_m(left,right)=({dims.shank_m['left']:.6g},{dims.shank_m['right']:.6g})"
                + (f" stature_m={dims.stature_m:.6g}" if dims.stature_m else "")
-               + (f" sex={dims.sex}" if dims.sex else "") + " -->\n")
+               + (f" sex={dims.sex}" if dims.sex else "")
+               + (" knee_frontal_offset_deg(left,right)=({:.4g},{:.4g})".format(
+                   *(dims.knee_frontal_offset_deg.get(s, 0.0) for s in ("left", "right")))
+                  if any(dims.knee_frontal_offset_deg.values()) else "") + " -->\n")
     head, sep, tail = text.partition("?>\n")
     return head + sep + comment + tail if sep else comment + text
 

@@ -417,9 +417,10 @@ def dimensions_from_recording(rec: OpticalRecording, name: str = "subject", sour
     """Subject dimensions from an imported recording (segment lengths averaged over frames).
 
     The analogue of OpenSim's scale tool for this model: pelvis width = mean
-    hip-hip distance, thigh = mean hip-knee, shank = mean knee-ankle distance.
+    hip-hip distance, thigh = mean hip-knee, shank = mean knee-ankle distance,
+    and each knee's frontal offset (:func:`ckf_pin.calibration.knee_frontal_offsets_deg`).
     """
-    from .calibration import SubjectDimensions
+    from .calibration import SubjectDimensions, knee_frontal_offsets_deg
 
     pts = rec.reference.points_world
 
@@ -430,5 +431,6 @@ def dimensions_from_recording(rec: OpticalRecording, name: str = "subject", sour
         pelvis_width_m=mean_dist("left_hip", "right_hip"),
         thigh_m={s: mean_dist(f"{s}_hip", f"{s}_knee") for s in SIDES},
         shank_m={s: mean_dist(f"{s}_knee", f"{s}_ankle") for s in SIDES},
-        stature_m=rec.stature_m, name=name)
+        stature_m=rec.stature_m, name=name,
+        knee_frontal_offset_deg=knee_frontal_offsets_deg(pts, rec.reference.rotations_world, source))
     return dims.validate(source).with_default_sensors()

@@ -108,6 +108,9 @@ def _calibrate_parser(p: argparse.ArgumentParser) -> None:
         "sensor positions in their segment frame (m; write --pelvis-imu=-0.1,0,0.05 for negative x)")
     for sensor in ("pelvis", "left-shank", "right-shank"):
         sensors.add_argument(f"--{sensor}-imu", type=_xyz, metavar="X,Y,Z")
+    p.add_argument("--knee-alignment-from", metavar="TRIAL_DIR",
+                   help="measure each knee's frontal offset (the thigh out of the shank's sagittal plane) from this "
+                        "trial's optical reference (--from-c3d measures it from the recording itself)")
     p.add_argument("--name", default="subject", help="robot name in the URDF")
     p.add_argument("--output", "-o", required=True, metavar="URDF", help="file to write")
     p.set_defaults(func=_run_calibrate)
@@ -118,7 +121,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
     sensors = {k: v for k, v in (("pelvis", args.pelvis_imu), ("left_shank", args.left_shank_imu),
                                  ("right_shank", args.right_shank_imu)) if v is not None}
-    _output_file(args.output, [p for p in (args.subject, args.from_c3d) if p], args.force)
+    _output_file(args.output, [p for p in (args.subject, args.from_c3d) if p]
+                 + ([f"{args.knee_alignment_from}/reference.csv"] if args.knee_alignment_from else []),
+                 args.force)
     if args.from_c3d:
         from .c3d import calibrate_from_c3d
 
@@ -131,10 +136,26 @@ def _run_calibrate(args: argparse.Namespace) -> int:
             thigh_m=args.thigh, shank_m=args.shank, left_thigh_m=args.left_thigh,
             right_thigh_m=args.right_thigh, left_shank_m=args.left_shank,
             right_shank_m=args.right_shank, sensor_position_m=sensors, name=args.name)
+    if args.knee_alignment_from:
+        from dataclasses import replace
+
+        from .calibration import knee_frontal_offsets_deg
+        from .errors import InputError
+        from .trial import read_trial
+
+        ref_trial = read_trial(args.knee_alignment_from, require_sensors=False)
+        if ref_trial.reference is None:
+            raise InputError(args.knee_alignment_from, "reference", "no reference.csv; --knee-alignment-from needs "
+                             "a trial with an optical reference (import-c3d, import-mocap)")
+        offsets = knee_frontal_offsets_deg(ref_trial.reference.points_world, ref_trial.reference.rotations_world,
+                                           str(args.knee_alignment_from))
+        dims = replace(dims, knee_frontal_offset_deg=offsets).validate(str(args.knee_alignment_from))
     out = write_subject_urdf(dims, args.output)
+    offsets = dims.knee_frontal_offset_deg
     print(f"wrote {out}: pelvis width {dims.pelvis_width_m:.3f} m, thigh L/R "
           f"{dims.thigh_m['left']:.3f}/{dims.thigh_m['right']:.3f} m, shank L/R "
-          f"{dims.shank_m['left']:.3f}/{dims.shank_m['right']:.3f} m")
+          f"{dims.shank_m['left']:.3f}/{dims.shank_m['right']:.3f} m, knee frontal offset L/R "
+          f"{offsets.get('left', 0.0):+.1f}/{offsets.get('right', 0.0):+.1f} deg")
     return 0
 
 

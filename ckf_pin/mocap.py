@@ -378,10 +378,11 @@ def skeleton_to_reference(motion: SkeletonMotion, joint_map: dict[str, str] | No
 def subject_dimensions(imported: MocapImport, name: str = "subject") -> SubjectDimensions:
     """Subject dimensions from the skeleton's own segment lengths (means over frames), validated.
 
-    Pelvis width = hip-hip, thigh = hip-knee, shank = knee-ankle, per side; through
+    Pelvis width = hip-hip, thigh = hip-knee, shank = knee-ankle, per side, and each knee's
+    frontal offset (:func:`ckf_pin.calibration.knee_frontal_offsets_deg`); through
     :func:`ckf_pin.calibration.dimensions_from_inputs` (plausibility checks, default sensor positions).
     """
-    from .calibration import dimensions_from_inputs
+    from .calibration import dimensions_from_inputs, knee_frontal_offsets_deg
 
     ref = imported.reference
 
@@ -392,6 +393,7 @@ def subject_dimensions(imported: MocapImport, name: str = "subject") -> SubjectD
         pelvis_width_m=mean_dist("left_hip", "right_hip"),
         left_thigh_m=mean_dist("left_hip", "left_knee"), right_thigh_m=mean_dist("right_hip", "right_knee"),
         left_shank_m=mean_dist("left_knee", "left_ankle"), right_shank_m=mean_dist("right_knee", "right_ankle"),
+        knee_frontal_offset_deg=knee_frontal_offsets_deg(ref.points_world, ref.rotations_world, imported.source),
         name=name, source=imported.source)
 
 

@@ -165,7 +165,9 @@ class SubjectModel:
             if np.arccos(np.clip(axis @ shank_y, -1, 1)) > MAX_KNEE_AXIS_TILT_RAD:
                 raise ModelError(f"{self.source}: {side}_knee_flexion axis is more than 20 deg "
                                  "from the shank's y axis (positive = flexion)")
-        # Geometry in segment frames (neutral pose: all segments share the pelvis orientation).
+        # Geometry in segment frames (neutral pose: the thighs share the pelvis orientation; a shank differs
+        # from its thigh by the knee joint origin's rotation, the knee's frontal offset).
+        self._shank_in_thigh0 = {s: rot[f"{s}_thigh"].T @ rot[f"{s}_shank"] for s in SIDES}
         self._knee_axis_shank = {
             s: rot[f"{s}_shank"].T @ self._joint_axis_world0[f"{s}_knee_flexion"] for s in SIDES}
         # Leg geometry in segment frames at the neutral pose (every segment frame is the world's there):
@@ -314,8 +316,8 @@ class SubjectModel:
         return q
 
     def knee_flexion_from_rotations(self, r_thigh: np.ndarray, r_shank: np.ndarray, side: str) -> np.ndarray:
-        """Knee flexion (rad) as the rotation of the shank about the knee axis."""
-        rel = np.swapaxes(r_thigh, -1, -2) @ r_shank
+        """Knee flexion (rad) as the rotation of the shank about the knee axis (after the knee's frontal offset)."""
+        rel = self._shank_in_thigh0[side].T @ np.swapaxes(r_thigh, -1, -2) @ r_shank
         axis = self._knee_axis_shank[side]
         vee = 0.5 * np.stack([rel[..., 2, 1] - rel[..., 1, 2],
                               rel[..., 0, 2] - rel[..., 2, 0],
@@ -377,7 +379,8 @@ class SubjectModel:
         q = np.zeros((n, self.nq))
         q[:, 3:7] = quat_wxyz_to_pinocchio(matrix_to_quat_wxyz(r_p))
         for side in SIDES:
-            hips = hip_angles(r_p, r_s[side], side)
+            # the thigh that puts this shank orientation at knee 0
+            hips = hip_angles(r_p, r_s[side] @ self._shank_in_thigh0[side].T, side)
             for i, dof in enumerate(HIP_DOFS):
                 q[:, self._q_index[f"{side}_hip_{dof}"]] = hips[:, i]
         out = {s: {k: np.empty((n, 3)) for k in ("hip", "knee", "ankle", "axis")} for s in SIDES}
@@ -420,7 +423,7 @@ class SubjectModel:
         r_p = np.asarray(pelvis_rotation, dtype=float)
         r_s = np.asarray(shank_rotation, dtype=float)
         axis_w = r_s @ self._knee_axis_shank[side]
-        r_t = _axis_angle_matrix(axis_w, -knee_flexion_rad) @ r_s
+        r_t = _axis_angle_matrix(axis_w, -knee_flexion_rad) @ r_s @ self._shank_in_thigh0[side].T
         hips = {s: np.zeros(3) for s in SIDES}
         knees = {s: 0.0 for s in SIDES}
         hips[side] = hip_angles(r_p, r_t, side)

@@ -18,6 +18,16 @@ def asymmetric_model() -> SubjectModel:
     return SubjectModel.from_urdf_string(urdf_string(dims), source="asymmetric")
 
 
+@pytest.fixture(scope="session")
+def offset_knee_model() -> SubjectModel:
+    """The asymmetric subject with knee frontal offsets (+9 deg left, -18 deg right, as the treadmill walk)."""
+    dims = dimensions_from_inputs(height_m=1.72, sex="female", pelvis_width_m=0.19,
+                                  left_thigh_m=0.43, right_thigh_m=0.41,
+                                  left_shank_m=0.40, right_shank_m=0.42,
+                                  knee_frontal_offset_deg={"left": 9.0, "right": -18.0})
+    return SubjectModel.from_urdf_string(urdf_string(dims), source="offset-knee")
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)

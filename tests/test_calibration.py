@@ -111,3 +111,47 @@ def test_console_script_help_and_exit_codes():
     bad = subprocess.run([exe, "calibrate", "--height", "x", "-o", "y"],
                          capture_output=True, text=True)
     assert bad.returncode == 2
+
+
+# --------------------------------------------------------------------------- knee frontal offset
+def test_knee_frontal_offset_is_measured_from_a_reference_and_reaches_the_urdf(tmp_path, capsys):
+    """The Vicon treadmill walk's Plug-in-Gait thigh sits 8.7 deg (left) and -18.3 deg (right) out of the
+    shank's sagittal plane; both halves of the recording give the same within 0.5 deg, and
+    ``calibrate --knee-alignment-from`` writes it into a URDF that Pinocchio loads with it."""
+    import numpy as np
+    from ckf_pin.calibration import knee_frontal_offsets_deg
+    from ckf_pin.examples import example_path
+
+    from ckf_pin.trial import read_trial
+
+    trial = read_trial(example_path("treadmill_walk"))
+    ref, n = trial.reference, len(trial.time_s)
+    whole = knee_frontal_offsets_deg(ref.points_world, ref.rotations_world)
+    assert whole["left"] == pytest.approx(8.7, abs=0.3) and whole["right"] == pytest.approx(-18.3, abs=0.3)
+    for part in (slice(0, n // 2), slice(n // 2, n)):
+        half = knee_frontal_offsets_deg(ref.points_world[part], ref.rotations_world[part])
+        assert all(abs(half[s] - whole[s]) < 0.5 for s in whole), half
+    out = tmp_path / "aligned.urdf"
+    assert run_cli("calibrate", "--height", "1.75", "--sex", "male", "--knee-alignment-from",
+                   str(example_path("treadmill_walk")), "-o", str(out)) == 0
+    assert "knee frontal offset L/R +8.7/-18.3 deg" in capsys.readouterr().out
+    model = SubjectModel.from_urdf(out)
+    eye = np.repeat(np.eye(3)[None], 1, axis=0)
+    for side in ("left", "right"):
+        g = model.leg_geometry(eye, eye, eye)[side]
+        thigh_up = -g.knee_from_hip_straight[0] / model.thigh_length_m(side)  # shank frame = world here
+        assert np.degrees(np.arcsin(thigh_up[1])) == pytest.approx(whole[side], abs=1e-6)
+
+
+def test_knee_frontal_offset_refusals(tmp_path, capsys):
+    bad = tmp_path / "s.toml"
+    bad.write_text('height_m = 1.75\nsex = "male"\n[knee_frontal_offset_deg]\nleft = 40.0\n')
+    assert run_cli("calibrate", "--subject", str(bad), "-o", str(tmp_path / "a.urdf")) == 2
+    assert "knee_frontal_offset_deg.left" in capsys.readouterr().err
+    bad.write_text('height_m = 1.75\nsex = "male"\n[knee_frontal_offset_deg]\nmiddle = 1.0\n')
+    assert run_cli("calibrate", "--subject", str(bad), "-o", str(tmp_path / "a.urdf")) == 2
+    assert "knee_frontal_offset_deg.middle" in capsys.readouterr().err
+    bad.write_text('height_m = 1.75\nsex = "male"\n[knee_frontal_offset_deg]\nleft = true\n')
+    assert run_cli("calibrate", "--subject", str(bad), "-o", str(tmp_path / "a.urdf")) == 2
+    assert "knee_frontal_offset_deg.left" in capsys.readouterr().err
+    assert not (tmp_path / "a.urdf").exists()

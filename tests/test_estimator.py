@@ -255,3 +255,25 @@ def test_trial_without_quaternions_uses_vqf(asymmetric_model):
     true = flexion_br(Estimator(EstimatorSettings()).estimate(with_true, asymmetric_model), with_true)
     for joint in ("knee_flexion", "hip_flexion"):
         assert vqf[joint] < true[joint] + 4.0, (joint, vqf[joint], true[joint])
+
+
+def test_knee_frontal_offset_removes_the_constant_knee_error_on_the_real_walk():
+    """The bundled Vicon walk with ideal sensors and exact distances: the model with the knee frontal offsets
+    measured from its reference (the bundled subject.urdf) against the same model without them (the golden
+    test's copy). Measured (smoothed): knee flexion 9.4 -> 4.1 deg plain, 5.4 -> 4.1 deg bias-removed."""
+    from pathlib import Path
+
+    from ckf_pin import SubjectModel
+    from ckf_pin.trial import read_trial
+
+    base = read_trial(example_path("treadmill_walk"))
+    aligned = SubjectModel.from_urdf(base.model_path)
+    hinge = SubjectModel.from_urdf(Path(__file__).parent / "golden" / "treadmill_walk_hinge.urdf")
+    scores = {}
+    for name, model in (("hinge", hinge), ("aligned", aligned)):
+        sim = simulate_trial(base.time_s, base.sampling_rate_hz, base.reference, model,
+                             SimulationSettings(sigma_dist_m=0.0, imu_noise="none"))
+        rows = evaluate(Estimator(EstimatorSettings()).estimate(sim, model).pose, base.reference)["angles"]
+        scores[name] = next(r for r in rows if r["joint"] == "knee_flexion" and r["side"] == "mean")
+    assert scores["aligned"]["rmse_deg"] < scores["hinge"]["rmse_deg"] - 3.0, scores
+    assert scores["aligned"]["rmse_bias_removed_deg"] < scores["hinge"]["rmse_bias_removed_deg"] - 0.8, scores

@@ -44,7 +44,7 @@ def trials():
     out = {}
     for case in CASES:
         trial = read_trial(example_path("treadmill_walk") if case == "example" else GOLDEN / "trials" / case)
-        out[case] = (trial, SubjectModel.from_urdf(trial.model_path))
+        out[case] = (trial, SubjectModel.from_urdf(_RECORD.EXAMPLE_MODEL if case == "example" else trial.model_path))
     return out
 
 

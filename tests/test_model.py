@@ -66,6 +66,38 @@ def test_leg_geometry_from_placements_equals_per_sample_forward_kinematics(asymm
 
 
 @pytest.mark.parametrize("side", ["left", "right"])
+def test_knee_frontal_offset_holds_the_thigh_out_of_the_shank_plane(offset_knee_model, side):
+    """URDF knee origin roll: the thigh keeps its angle to the shank's sagittal plane at every flexion, and every
+    route through Pinocchio (placements, per-sample FK, full-chain tau, configuration round trip) agrees."""
+    m = offset_knee_model
+    beta = np.deg2rad({"left": 9.0, "right": -18.0}[side])
+    r_p, r_l, r_r = random_rotations(60, 31), random_rotations(60, 32), random_rotations(60, 33)
+    r_s = r_l if side == "left" else r_r
+    theta = np.random.default_rng(34).uniform(0.0, 2.5, 60)
+    fast = m.leg_geometry(r_p, r_l, r_r)[side]
+    full = m.leg_geometry(r_p, r_l, r_r, method="forward_kinematics")[side]
+    for name in ("hip_from_mid_pelvis", "knee_from_hip_straight", "ankle_from_knee", "knee_axis"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(full, name), atol=1e-12)
+    tau = fast.pelvis_to_ankle(theta)
+    for k in range(0, 60, 7):
+        np.testing.assert_allclose(m.pelvis_to_ankle_world(r_p[k], r_s[k], theta[k], side), tau[k], atol=1e-9)
+    # the thigh (hip minus knee) in shank coordinates: its y component is sin(offset) at every flexion
+    knee = -(tau - fast.hip_from_mid_pelvis - fast.ankle_from_knee)  # knee to hip, world
+    in_shank = np.einsum("nji,nj->ni", r_s, knee) / m.thigh_length_m(side)
+    np.testing.assert_allclose(in_shank[:, 1], np.sin(beta), atol=1e-9)
+    np.testing.assert_allclose(m.knee_axis_shank(side), [0, 1, 0], atol=1e-12)
+    rng = np.random.default_rng(35)
+    for _ in range(10):
+        hips = {s: np.deg2rad(rng.uniform([-20, -20, -30], [90, 30, 30])) for s in ("left", "right")}
+        knees = {s: np.deg2rad(rng.uniform(0, 140)) for s in ("left", "right")}
+        q = m.configuration(rng.normal(size=3), Rotation.random(random_state=int(rng.integers(1e6))).as_matrix(),
+                            hips, knees)
+        pose = m.forward_kinematics(q)
+        q_back = m.configuration_from_pose(pose.point("mid_pelvis"), pose.rotations_world)
+        np.testing.assert_allclose(q_back[7:], q[7:], atol=1e-9)
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
 def test_tau_derivative_matches_finite_difference(asymmetric_model, side):
     m = asymmetric_model
     r_p, r_l, r_r = random_rotations(20, 5), random_rotations(20, 6), random_rotations(20, 7)

@@ -1,5 +1,5 @@
 <?xml version='1.0' encoding='ASCII'?>
-<!-- ckf-pin subject model; pelvis_width_m=0.128575 thigh_m(left,right)=(0.411981,0.41412) shank_m(left,right)=(0.424832,0.436006) stature_m=1.71971 -->
+<!-- ckf-pin subject model; pelvis_width_m=0.128575 thigh_m(left,right)=(0.411981,0.41412) shank_m(left,right)=(0.424832,0.436006) stature_m=1.71971 knee_frontal_offset_deg(left,right)=(8.69,-18.3) -->
 <robot name="treadmill_walk">
   <link name="pelvis">
     <visual name="pelvis_bar">
@@ -56,16 +56,16 @@
   <link name="left_shank">
     <visual name="left_tibia">
       <geometry>
-        <cylinder radius="0.03" length="0.42483237518624956"/>
+        <cylinder radius="0.03" length="0.4248323751862495"/>
       </geometry>
-      <origin xyz="0.0 0.0 -0.21241618759312478" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 -0.21241618759312475" rpy="0.0 -0.0 0.0"/>
       <material name="bone"/>
     </visual>
     <visual name="left_foot">
       <geometry>
         <box size="0.22 0.08 0.05"/>
       </geometry>
-      <origin xyz="0.06 0.0 -0.46483237518624954" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.06 0.0 -0.4648323751862495" rpy="0.0 -0.0 0.0"/>
       <material name="bone"/>
     </visual>
   </link>
@@ -119,16 +119,16 @@
   <link name="right_shank">
     <visual name="right_tibia">
       <geometry>
-        <cylinder radius="0.03" length="0.43600589222394925"/>
+        <cylinder radius="0.03" length="0.4360058922239492"/>
       </geometry>
-      <origin xyz="0.0 0.0 -0.21800294611197463" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 -0.2180029461119746" rpy="0.0 -0.0 0.0"/>
       <material name="bone"/>
     </visual>
     <visual name="right_foot">
       <geometry>
         <box size="0.22 0.08 0.05"/>
       </geometry>
-      <origin xyz="0.06 0.0 -0.47600589222394923" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.06 0.0 -0.4760058922239492" rpy="0.0 -0.0 0.0"/>
       <material name="bone"/>
     </visual>
   </link>
@@ -193,7 +193,7 @@
   <joint name="left_knee_flexion" type="revolute">
     <parent link="left_thigh"/>
     <child link="left_shank"/>
-    <origin xyz="0.0 0.0 -0.4119805810389645" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 -0.4119805810389645" rpy="0.15166911199830724 -0.0 0.0"/>
     <axis xyz="0.0 1.0 0.0"/>
     <limit effort="300.0" velocity="20.0" lower="0.0" upper="2.792526803190927"/>
   </joint>
@@ -205,7 +205,7 @@
   <joint name="left_ankle_fixed" type="fixed">
     <parent link="left_shank"/>
     <child link="left_ankle"/>
-    <origin xyz="0.0 0.0 -0.42483237518624956" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 -0.4248323751862495" rpy="0.0 -0.0 0.0"/>
   </joint>
   <joint name="left_shank_imu_fixed" type="fixed">
     <parent link="left_shank"/>
@@ -241,7 +241,7 @@
   <joint name="right_knee_flexion" type="revolute">
     <parent link="right_thigh"/>
     <child link="right_shank"/>
-    <origin xyz="0.0 0.0 -0.41412049819359836" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 -0.41412049819359836" rpy="-0.3193952531149623 -0.0 0.0"/>
     <axis xyz="0.0 1.0 0.0"/>
     <limit effort="300.0" velocity="20.0" lower="0.0" upper="2.792526803190927"/>
   </joint>
@@ -253,12 +253,12 @@
   <joint name="right_ankle_fixed" type="fixed">
     <parent link="right_shank"/>
     <child link="right_ankle"/>
-    <origin xyz="0.0 0.0 -0.43600589222394925" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 -0.4360058922239492" rpy="0.0 -0.0 0.0"/>
   </joint>
   <joint name="right_shank_imu_fixed" type="fixed">
     <parent link="right_shank"/>
     <child link="right_shank_imu"/>
-    <origin xyz="0.04 0.0 -0.34880471377915945" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.04 0.0 -0.3488047137791595" rpy="0.0 -0.0 0.0"/>
   </joint>
   <material name="bone">
     <color rgba="0.9 0.87 0.8 1.0"/>

@@ -33,6 +33,8 @@ CONFIGS = {
     "d-projection": {"solver": "projection"},
     "d-sigma-noise": {"distance_noise": "sigma"},
 }
+EXAMPLE_MODEL = HERE / "treadmill_walk_hinge.urdf"
+"""The bundled example's subject model as recorded (before its knee frontal offsets were calibrated)."""
 # case -> (movement or "example", duration s, seed, simulation settings)
 CASES = {
     "example": None,
@@ -78,7 +80,7 @@ def record() -> None:
 
     for case in CASES:
         trial = read_trial(example_path("treadmill_walk") if case == "example" else TRIALS / case)
-        model = SubjectModel.from_urdf(trial.model_path)
+        model = SubjectModel.from_urdf(EXAMPLE_MODEL if case == "example" else trial.model_path)
         for config, kwargs in CONFIGS.items():
             result = Estimator(EstimatorSettings(**kwargs)).estimate(trial, model)
             names = sorted(result.counters)
