@@ -24,7 +24,7 @@ look at the first chunk only, and the median-step check at each chunk.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,6 +56,9 @@ from .trial import (
     read_trial_files,
 )
 
+WHOLE_SIGNAL_CHECK_ROWS = 65536
+"""Rows over which the whole-signal checks (dead sensor, units, distances against the model) run on a
+file longer than that (11 minutes at 100 Hz): the whole file when it is shorter."""
 TIME_TOLERANCE_S = 1e-6
 """Sample times of the files may differ by this much, s (as :func:`ckf_pin.trial.read_trial`)."""
 
@@ -129,8 +132,13 @@ def _trailing_true(flags: np.ndarray) -> int:
 class _ChunkReader:
     """Aligned, validated chunks of a trial's sensor and distance files."""
 
-    def __init__(self, files: TrialFiles, chunk_rows: int, first_chunk_rows: int) -> None:
+    def __init__(self, files: TrialFiles, chunk_rows: int, first_chunk_rows: int,
+                 check_distances: Callable[[Path, np.ndarray], None] | None = None) -> None:
         self.files = files
+        self._check_distances = check_distances
+        self._probe: dict[str, list[np.ndarray]] = {}  # the first rows, for the whole-signal checks
+        self._probe_rows = 0
+        self._probed = False
         self.chunk_rows = chunk_rows
         self.first_chunk_rows = max(chunk_rows, first_chunk_rows)
         self._readers = {s: _Rechunker(p, max(chunk_rows, 1024)) for s, p in files.sensor_files.items()}
@@ -243,11 +251,9 @@ class _ChunkReader:
                 check_range(path, MAG, mag_s, MAX_MAG, "µT", first_row=first)
             mag[sensor] = mag_s
             self.interpolated[sensor] += max(counts[:2])
-            if first == 0:  # whole-signal checks on the first chunk (the whole file when it fits in one)
-                check_not_constant(path, "acc_x, acc_y, acc_z", acc[sensor])
-                check_not_constant(path, "gyr_x, gyr_y, gyr_z", gyr[sensor])
-                _check_units(path, acc[sensor], gyr[sensor])
-            check_range(path, GYR, gyr[sensor], MAX_GYR_RAD_S, "rad/s", first_row=first)  # after the deg/s hint
+            if not self._probed:
+                self._probe.setdefault(f"acc {sensor}", []).append(acc[sensor])
+                self._probe.setdefault(f"gyr {sensor}", []).append(gyr[sensor])
             if final:
                 check_min_samples(path, first + len(time_s), rate)
             last_quat = np.full(4, np.nan) if quat_s is None else quat_s[-1]
@@ -268,7 +274,27 @@ class _ChunkReader:
                 raise InputError(str(d_path), f"{DISTANCE_COLUMNS[c]} (row {r + 2 + first})",
                                  f"negative distance {dist[r, c]:g}; expected metres >= 0")
             check_range(d_path, DISTANCE_COLUMNS, dist, MAX_DISTANCE_M, "m", first_row=first)
+            if not self._probed:
+                self._probe.setdefault("distances", []).append(dist)
+        if not self._probed:
+            self._probe_rows += len(time_ref)
+            if self._probe_rows >= WHOLE_SIGNAL_CHECK_ROWS or final:
+                self._whole_signal_checks()
+        for sensor in raw:  # after the deg/s hint of the whole-signal checks
+            check_range(self.files.sensor_files[sensor], GYR, gyr[sensor], MAX_GYR_RAD_S, "rad/s", first_row=first)
         return _Chunk(first, time_ref, acc, gyr, mag, quat, dist, final)
+
+    def _whole_signal_checks(self) -> None:
+        """:func:`ckf_pin.trial.read_trial`'s checks of whole signals, on the first rows (all of a shorter file)."""
+        for sensor, path in self.files.sensor_files.items():
+            acc, gyr = np.concatenate(self._probe[f"acc {sensor}"]), np.concatenate(self._probe[f"gyr {sensor}"])
+            check_not_constant(path, "acc_x, acc_y, acc_z", acc)
+            check_not_constant(path, "gyr_x, gyr_y, gyr_z", gyr)
+            _check_units(path, acc, gyr)
+        if "distances" in self._probe and self._check_distances is not None:
+            assert self.files.distance_file is not None
+            self._check_distances(self.files.distance_file, np.concatenate(self._probe["distances"]))
+        self._probe, self._probed = {}, True
 
 
 def _check_units(path: Path, acc: np.ndarray, gyr: np.ndarray) -> None:
@@ -442,12 +468,11 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
     names: list[str] | None = None
     writer: TableWriter | None = None
     try:
-        for chunk in _ChunkReader(files, chunk_rows, n0 + 1):
+        for chunk in _ChunkReader(files, chunk_rows, n0 + 1,
+                                  lambda path, dist: check_distance_values(path, dist, model)):
             chunks += 1
             r_wi = _orientations(chunk, online, rate)
             if start is None:
-                if chunk.distances_m is not None and files.distance_file is not None:
-                    check_distance_values(files.distance_file, chunk.distances_m, model)
                 stated = {**files.segment_from_sensor, **(mounts or {})}
                 if reference_start is not None:
                     mountings = stated_or_model_mountings(model, stated)

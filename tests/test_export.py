@@ -18,10 +18,19 @@ C = OPENSIM_FROM_WORLD
 
 
 @pytest.fixture(scope="module")
-def exported(example_trial, example_model, tmp_path_factory):
-    """A CKF-3IMU+D estimate of the real trial, its CSV, and the three exports made by the CLI."""
+def exported(example_trial, tmp_path_factory):
+    """A CKF-3IMU+D estimate of the real trial, its CSV, and the three exports made by the CLI.
+
+    With the example's subject as first imported (a hinge knee without frontal offset, as the generic
+    OpenSim model's): the OpenSim pose then reproduces every segment of the estimate.
+    """
+    from pathlib import Path
+
+    from ckf_pin import SubjectModel
+
+    hinge = SubjectModel.from_urdf(Path(__file__).parent / "golden" / "treadmill_walk_hinge.urdf")
     tmp = tmp_path_factory.mktemp("export")
-    result = Estimator(EstimatorSettings(algorithm="ckf-3imu+d"), progress=False).estimate(example_trial, example_model)
+    result = Estimator(EstimatorSettings(algorithm="ckf-3imu+d"), progress=False).estimate(example_trial, hinge)
     csv = tmp / "estimate.csv"
     write_estimate(csv, result)
     # the CSV carries quaternions to 10 significant digits: compare against what the file holds
