@@ -229,6 +229,8 @@ def selection() -> dict[str, dict]:
         for gyro in (1.5, 3.0):
             out[f"{mode} detector {gyro:g} rad/s"] = {"mode": mode, "step_gyro_max_rad_s": gyro}
         out[f"{mode} + mean|u| < 2 m/s2"] = {"mode": mode, "step_acc_mean_max_m_s2": 2.0}
+        for run in (10, 15):  # the shortest kept stationary run (default 6 samples)
+            out[f"{mode} shortest run {run} samples"] = {"mode": mode, "step_min_run_samples": run}
     for cutoff in (0.0, 1.5, 6.0):
         out[f"smoothed low-pass {cutoff:g} Hz"] = {"distance_lowpass_hz": cutoff, "algorithms": ("ckf-3imu+d",)}
     return out
@@ -426,6 +428,27 @@ def gate_check() -> list[str]:
     return lines
 
 
+FLOORS_M2 = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
+FLOOR_CASES = (("real:treadmill", "ideal"), ("walk", "ideal"), ("real:treadmill", "realistic"),
+               ("walk-and-stand", "realistic"), ("jog", "realistic"), ("shuffle", "realistic"))
+
+
+def floor_check() -> list[str]:
+    """Exact distances (sigma 0): the scaled pseudo-measurement's noise floor against the hinge-model error."""
+    from ckf_pin.estimator import Estimator, EstimatorSettings
+
+    lines = ["\nNoise floor of the distance pseudo-measurement at sigma_dist 0 (smoothed CKF-3IMU+D, seed 0, mean of "
+             "knee and hip flexion br, deg; floors " + ", ".join(f"{f:g}" for f in FLOORS_M2) + " m²):"]
+    for source, condition in FLOOR_CASES:
+        trial, model = make_trial(Case(source, 0, 0.0, condition))
+        cells = []
+        for floor in FLOORS_M2:
+            sc = score(Estimator(EstimatorSettings(distance_noise_floor_m2=floor)).estimate(trial, model), trial)
+            cells.append(f"{(sc['knee_flexion_br'] + sc['hip_flexion_br']) / 2:6.2f}")
+        lines.append(f"  {source:16s} {condition:9s} " + " ".join(cells))
+    return lines
+
+
 def run_case_for(case: Case, select: bool) -> list[dict]:
     """The configurations a case is run with: the selection grid, or the ladder at 0.1 m and the defaults."""
     if select:
@@ -457,7 +480,8 @@ def main(argv: list[str] | None = None) -> int:
             f"kept aside: movements {KEPT_ASIDE} and seed {KEPT_ASIDE_SEED} of every trial",
             "bias-removed (br) and plain RMSE in degrees, mean of both legs; FP = stationary flags while the true "
             f"ankle moves faster than {MOVING_SPEED_M_S} m/s (samples per trial); recall vs the reference's flags"]
-    body = selection_report(rows) if args.select else report(rows) + "\n" + "\n".join(gate_check())
+    body = (selection_report(rows) if args.select
+            else report(rows) + "\n" + "\n".join(gate_check()) + "\n" + "\n".join(floor_check()))
     text = "\n".join(head) + "\n" + body
     print(text)
     if args.output:

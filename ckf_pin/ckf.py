@@ -130,7 +130,7 @@ class FilterSettings:
         no clamping near full extension).
     distance_noise : {"paper", "scaled", "sigma"}
         "paper": ``r_distance_paper``; "scaled" (ours): ``scaled_r_at_10cm_m2 x sigma_dist_m / 0.1 m``
-        clipped to [1e-4, 2 x scaled_r_at_10cm_m2]; "sigma": sigma_dist_m propagated
+        clipped to [scaled_r_floor_m2, 2 x scaled_r_at_10cm_m2]; "sigma": sigma_dist_m propagated
         through d tau / d theta plus ``distance_model_error_m²``, clipped to [1e-4, r_distance_paper];
         "anisotropic" (ours): the pseudo-measurement's error lies along d tau / d theta, so it is
         processed in that direction with the knee-angle variance ``(sigma_eff / |d d / d theta|)²``
@@ -143,6 +143,8 @@ class FilterSettings:
         Model error added in the "sigma" mode, m.
     scaled_r_at_10cm_m2 : float
         m² per axis of the "scaled" mode at sigma_dist_m = 0.1 m.
+    scaled_r_floor_m2 : float
+        Smallest noise of the "scaled" mode, m² per axis (what exact distances, sigma_dist_m = 0, get).
     r_limiter : float
         Covariance limiter rows, m² (spec 4).
     knee_fold_paper : bool
@@ -187,6 +189,7 @@ class FilterSettings:
     sigma_dist_m: float = field(default=0.1, metadata=bounds(0.0, 10.0))
     distance_model_error_m: float = field(default=0.03, metadata=bounds(0.0, 10.0))
     scaled_r_at_10cm_m2: float = field(default=10.0, metadata=bounds(0.0, 1e8, min_exclusive=True))
+    scaled_r_floor_m2: float = field(default=1e-4, metadata=bounds(0.0, 1e8, min_exclusive=True))
     r_limiter: float = field(default=1e4, metadata=bounds(0.0, 1e12, min_exclusive=True))
     knee_fold_paper: bool = False
     cap_knee_at_update: bool = True
@@ -214,7 +217,8 @@ class FilterSettings:
             distance_model=DISTANCE_MODELS.index(self.distance_model),
             distance_noise=DISTANCE_NOISE_MODES.index(self.distance_noise), sigma_dist_m=float(self.sigma_dist_m),
             distance_model_error_m=float(self.distance_model_error_m),
-            scaled_r_at_10cm_m2=float(self.scaled_r_at_10cm_m2), r_limiter=float(self.r_limiter),
+            scaled_r_at_10cm_m2=float(self.scaled_r_at_10cm_m2), scaled_r_floor_m2=float(self.scaled_r_floor_m2),
+            r_limiter=float(self.r_limiter),
             knee_fold_paper=bool(self.knee_fold_paper), cap_knee_at_update=bool(self.cap_knee_at_update),
             gate_distances=bool(self.gate_distances), chi2_gate=float(self.chi2_gate),
             chi2_gate_range=float(self.chi2_gate_range), gate_reacquire_samples=int(self.gate_reacquire_samples),
@@ -241,6 +245,7 @@ class CoreSettings(NamedTuple):
     sigma_dist_m: float
     distance_model_error_m: float
     scaled_r_at_10cm_m2: float
+    scaled_r_floor_m2: float
     r_limiter: float
     knee_fold_paper: bool
     cap_knee_at_update: bool
@@ -446,7 +451,7 @@ def distance_variance(g: np.ndarray, knee_rad: float, st: CoreSettings) -> float
         return st.r_distance_paper
     if st.distance_noise == NOISE_SCALED:
         r = st.scaled_r_at_10cm_m2 * (st.sigma_dist_m / 0.1)
-        return min(max(r, 1e-4), 2.0 * st.scaled_r_at_10cm_m2)
+        return min(max(r, st.scaled_r_floor_m2), 2.0 * st.scaled_r_at_10cm_m2)
     dtau = pelvis_to_ankle_derivative(g, knee_rad)
     tau = pelvis_to_ankle(g, knee_rad)
     dd = abs(dot3(tau, dtau)) / max(math.sqrt(dot3(tau, tau)), 1e-9)

@@ -39,6 +39,7 @@ from .leg import LegGeometry
 from .model import SubjectModel
 from .orientation import OnlineOrientation, OrientationMode, orientation_from_imu
 from .preprocessing import (
+    MIN_RUN_SAMPLES,
     Preprocessed,
     StepDetection,
     StreamingStationaryDetector,
@@ -59,6 +60,8 @@ DEFAULT_GATE_REACQUIRE_SAMPLES = 5
 DEFAULT_ZUPT_GATE_CHI2 = 0.0
 PAPER_SIGMA2_ACC = 100.0
 """(m/s²)²: the paper's process noise, the causal filter's default."""
+DEFAULT_DISTANCE_NOISE_FLOOR_M2 = 1e-4
+"""m² per axis: the smallest noise of the "scaled" distance pseudo-measurement (exact distances get it)."""
 SMOOTHED_SIGMA2_ACC = 100.0
 """(m/s²)²: the smoother's process noise."""
 CKF_3IMU_SIGMA2_ACC = 300.0
@@ -118,6 +121,9 @@ class EstimatorSettings:
         with ``paper``, else ours).
     distance_model_error_m : float
         Model error added to the declared distance noise, m (joint centres vs the ranging antennas).
+    distance_noise_floor_m2 : float or None
+        Smallest noise of the "scaled" pseudo-measurement, m² per axis, i.e. what exact distances
+        (sigma_dist 0) get (None: :data:`DEFAULT_DISTANCE_NOISE_FLOOR_M2`; the paper's 1e-4 with ``paper``).
     gate_reacquire_samples : int or None
         Consecutive gate refusals after which a leg's distance is re-acquired (0: never;
         None: never with ``paper``, else ours).
@@ -132,6 +138,9 @@ class EstimatorSettings:
         (rad/s; None: off, and off with ``paper``; a swinging shank turns faster).
     step_acc_mean_max_m_s2 : float or None
         Ours: also require the window's mean |u_ankle| below this (m/s²; None: off).
+    step_min_run_samples : int
+        Stationary runs shorter than this many samples are dropped (each estimate of a stream
+        waits this many samples more).
     """
 
     algorithm: Algorithm = "ckf-3imu+d"
@@ -150,12 +159,14 @@ class EstimatorSettings:
     angular_acceleration: AngularAcceleration = "central"
     distance_model: DistanceModel | None = None
     distance_model_error_m: float = field(default=0.03, metadata=bounds(0.0, 10.0))
+    distance_noise_floor_m2: float | None = field(default=None, metadata=bounds(0.0, 1e8, min_exclusive=True))
     gate_reacquire_samples: int | None = field(default=None, metadata=bounds(0, 1000000))
     zupt_gate_chi2: float | None = field(default=None, metadata=bounds(0.0, 1e12))
     step_window_s: float = field(default=0.25, metadata=bounds(0.0, 5.0, min_exclusive=True))
     step_variance_threshold: float = field(default=1.0, metadata=bounds(0.0, 1e6, min_exclusive=True))
     step_gyro_max_rad_s: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_acc_mean_max_m_s2: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
+    step_min_run_samples: int = field(default=MIN_RUN_SAMPLES, metadata=bounds(1, 100000))
 
     def __post_init__(self) -> None:
         validate_fields(self, owner="settings")
@@ -215,6 +226,8 @@ class EstimatorSettings:
             solver=self.solver,
             distance_model=self.distance_model or ("knee-angle" if self.paper else DEFAULT_DISTANCE_MODEL),
             distance_model_error_m=self.distance_model_error_m,
+            scaled_r_floor_m2=(self.distance_noise_floor_m2 if self.distance_noise_floor_m2 is not None
+                               else (1e-4 if self.paper else DEFAULT_DISTANCE_NOISE_FLOOR_M2)),
             gate_reacquire_samples=(self.gate_reacquire_samples if self.gate_reacquire_samples is not None
                                     else (0 if self.paper else DEFAULT_GATE_REACQUIRE_SAMPLES)),
             zupt_gate_chi2=(self.zupt_gate_chi2 if self.zupt_gate_chi2 is not None
@@ -226,6 +239,7 @@ class EstimatorSettings:
         gyro = self.step_gyro_max_rad_s
         acc = self.step_acc_mean_max_m_s2
         return StepDetection(window_s=self.step_window_s, variance_threshold=self.step_variance_threshold,
+                             min_run_samples=self.step_min_run_samples,
                              gyro_max_rad_s=math.inf if gyro is None or self.paper else gyro,
                              acc_mean_max_m_s2=math.inf if acc is None or self.paper else acc)
 
