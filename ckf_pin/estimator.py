@@ -60,6 +60,9 @@ DEFAULT_GATE_REACQUIRE_SAMPLES = 5
 DEFAULT_ZUPT_GATE_CHI2 = 0.0
 PAPER_SIGMA2_ACC = 100.0
 """(m/s²)²: the paper's process noise, the causal filter's default."""
+DEFAULT_STEP_MIN_RUN_SAMPLES = 10
+"""Shortest kept stationary run, samples: 10 against the first release's 6 removed the suite's last false
+detections on a moving ankle (shuffle) at equal accuracy (docs/results/hard_selection.txt)."""
 DEFAULT_DISTANCE_NOISE_FLOOR_M2 = 1e-4
 """m² per axis: the smallest noise of the "scaled" distance pseudo-measurement (exact distances get it)."""
 SMOOTHED_SIGMA2_ACC = 100.0
@@ -138,9 +141,9 @@ class EstimatorSettings:
         (rad/s; None: off, and off with ``paper``; a swinging shank turns faster).
     step_acc_mean_max_m_s2 : float or None
         Ours: also require the window's mean |u_ankle| below this (m/s²; None: off).
-    step_min_run_samples : int
-        Stationary runs shorter than this many samples are dropped (each estimate of a stream
-        waits this many samples more).
+    step_min_run_samples : int or None
+        Stationary runs shorter than this many samples are dropped; each estimate of a stream
+        waits for it (None: :data:`DEFAULT_STEP_MIN_RUN_SAMPLES`; 6 with ``paper``).
     """
 
     algorithm: Algorithm = "ckf-3imu+d"
@@ -166,7 +169,7 @@ class EstimatorSettings:
     step_variance_threshold: float = field(default=1.0, metadata=bounds(0.0, 1e6, min_exclusive=True))
     step_gyro_max_rad_s: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_acc_mean_max_m_s2: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
-    step_min_run_samples: int = field(default=MIN_RUN_SAMPLES, metadata=bounds(1, 100000))
+    step_min_run_samples: int | None = field(default=None, metadata=bounds(1, 100000))
 
     def __post_init__(self) -> None:
         validate_fields(self, owner="settings")
@@ -239,7 +242,8 @@ class EstimatorSettings:
         gyro = self.step_gyro_max_rad_s
         acc = self.step_acc_mean_max_m_s2
         return StepDetection(window_s=self.step_window_s, variance_threshold=self.step_variance_threshold,
-                             min_run_samples=self.step_min_run_samples,
+                             min_run_samples=(self.step_min_run_samples if self.step_min_run_samples is not None
+                                              else (MIN_RUN_SAMPLES if self.paper else DEFAULT_STEP_MIN_RUN_SAMPLES)),
                              gyro_max_rad_s=math.inf if gyro is None or self.paper else gyro,
                              acc_mean_max_m_s2=math.inf if acc is None or self.paper else acc)
 
@@ -521,7 +525,8 @@ class StreamingEstimator:
     equal :class:`Estimator` with ``settings.causal()`` on the same recording.
     Latency: a standing start waits for its first second; after that each
     sample's estimate comes when the centred step-detection window and the
-    shortest kept stationary run have passed (0.17 s at 100 Hz), and
+    shortest kept stationary run have passed, plus one sample for the central
+    difference of the lever arm (0.22 s at 100 Hz with the default 10-sample run), and
     :meth:`finish` flushes the end.
 
     Parameters

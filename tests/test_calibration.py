@@ -155,3 +155,23 @@ def test_knee_frontal_offset_refusals(tmp_path, capsys):
     assert run_cli("calibrate", "--subject", str(bad), "-o", str(tmp_path / "a.urdf")) == 2
     assert "knee_frontal_offset_deg.left" in capsys.readouterr().err
     assert not (tmp_path / "a.urdf").exists()
+
+
+def test_knee_alignment_needs_a_reference(tmp_path, capsys):
+    import shutil
+
+    from ckf_pin.examples import example_path
+
+    trial = tmp_path / "t"
+    shutil.copytree(example_path("treadmill_walk"), trial)
+    toml = (trial / "trial.toml").read_text()
+    start = toml.index("[reference]")
+    end = toml.find("\n[", start + 1)
+    (trial / "trial.toml").write_text(toml[:start] + (toml[end + 1:] if end >= 0 else ""))
+    (trial / "reference.csv").unlink()
+    out = tmp_path / "a.urdf"
+    assert run_cli("calibrate", "--height", "1.75", "--sex", "male", "--knee-alignment-from", str(trial),
+                   "-o", str(out)) == 2
+    err = capsys.readouterr().err
+    assert "reference" in err and "--knee-alignment-from" in err, err
+    assert not out.exists()
