@@ -192,7 +192,8 @@ def run_case(case: Case, configs: dict[str, dict]) -> list[dict]:
 
 # --------------------------------------------------------------------------- configurations
 BEFORE = {"mode": "causal", "step_gyro_max_rad_s": None, "step_acc_mean_max_m_s2": None, "gate_reacquire_samples": 0,
-          "angular_acceleration": "backward", "distance_model": "knee-angle", "zupt_gate_chi2": 0.0}
+          "angular_acceleration": "backward", "distance_model": "knee-angle", "zupt_gate_chi2": 0.0,
+          "step_min_run_samples": 6, "sigma2_acc": 100.0}
 """The causal estimator as issue 10 found it (its defaults then)."""
 
 
@@ -214,8 +215,9 @@ def ladder() -> dict[str, dict]:
 def selection() -> dict[str, dict]:
     """Candidate settings the defaults are chosen from (suite trials only, never the kept-aside ones).
 
-    The grid varies one thing from the defaults of the time it was run (shank-rate detector at
-    2 rad/s, gate re-acquisition, central differences, "scaled" knee-angle pseudo-measurement).
+    The grid varies one thing from the defaults of the time it was run (hard_selection.txt: the
+    shank-rate detector at 2 rad/s and the 10-sample shortest run, gate re-acquisition, central
+    differences, "scaled" knee-angle pseudo-measurement); it chose 3 rad/s from it.
     """
     out: dict[str, dict] = {}
     for mode in ("causal", "smoothed"):
@@ -229,7 +231,7 @@ def selection() -> dict[str, dict]:
         for gyro in (1.5, 3.0):
             out[f"{mode} detector {gyro:g} rad/s"] = {"mode": mode, "step_gyro_max_rad_s": gyro}
         out[f"{mode} + mean|u| < 2 m/s2"] = {"mode": mode, "step_acc_mean_max_m_s2": 2.0}
-        for run in (10, 15):  # the shortest kept stationary run (default 6 samples)
+        for run in (10, 15):  # the shortest kept stationary run (6 samples before this grid chose 10)
             out[f"{mode} shortest run {run} samples"] = {"mode": mode, "step_min_run_samples": run}
     for cutoff in (0.0, 1.5, 6.0):
         out[f"smoothed low-pass {cutoff:g} Hz"] = {"distance_lowpass_hz": cutoff, "algorithms": ("ckf-3imu+d",)}

@@ -167,7 +167,7 @@ class EstimatorSettings:
     zupt_gate_chi2: float | None = field(default=None, metadata=bounds(0.0, 1e12))
     step_window_s: float = field(default=0.25, metadata=bounds(0.0, 5.0, min_exclusive=True))
     step_variance_threshold: float = field(default=1.0, metadata=bounds(0.0, 1e6, min_exclusive=True))
-    step_gyro_max_rad_s: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
+    step_gyro_max_rad_s: float | None = field(default=3.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_acc_mean_max_m_s2: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_min_run_samples: int | None = field(default=None, metadata=bounds(1, 100000))
 
