@@ -217,7 +217,8 @@ def selection() -> dict[str, dict]:
 
     The grid varies one thing from the defaults of the time it was run (hard_selection.txt: the
     shank-rate detector at 2 rad/s and the 10-sample shortest run, gate re-acquisition, central
-    differences, "scaled" knee-angle pseudo-measurement); it chose 3 rad/s from it.
+    differences, "scaled" knee-angle pseudo-measurement). Its 10-sample run and 3 rad/s rows were
+    not adopted: see DEFAULT_STEP_MIN_RUN_SAMPLES in ckf_pin/estimator.py.
     """
     out: dict[str, dict] = {}
     for mode in ("causal", "smoothed"):
@@ -231,7 +232,7 @@ def selection() -> dict[str, dict]:
         for gyro in (1.5, 3.0):
             out[f"{mode} detector {gyro:g} rad/s"] = {"mode": mode, "step_gyro_max_rad_s": gyro}
         out[f"{mode} + mean|u| < 2 m/s2"] = {"mode": mode, "step_acc_mean_max_m_s2": 2.0}
-        for run in (10, 15):  # the shortest kept stationary run (6 samples before this grid chose 10)
+        for run in (10, 15):  # the shortest kept stationary run (default 6 samples)
             out[f"{mode} shortest run {run} samples"] = {"mode": mode, "step_min_run_samples": run}
     for cutoff in (0.0, 1.5, 6.0):
         out[f"smoothed low-pass {cutoff:g} Hz"] = {"distance_lowpass_hz": cutoff, "algorithms": ("ckf-3imu+d",)}

@@ -5,5 +5,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ckf-pin sweep experiments/paper.toml --output results/paper
-ckf-pin report results/paper --output docs/report --mode smoothed
-ckf-pin report results/paper --output docs/report/causal --mode causal
+ckf-pin report results/paper --output docs/report --mode smoothed --force
+ckf-pin report results/paper --output docs/report/causal --mode causal --force

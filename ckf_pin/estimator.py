@@ -60,9 +60,10 @@ DEFAULT_GATE_REACQUIRE_SAMPLES = 5
 DEFAULT_ZUPT_GATE_CHI2 = 0.0
 PAPER_SIGMA2_ACC = 100.0
 """(m/s²)²: the paper's process noise, the causal filter's default."""
-DEFAULT_STEP_MIN_RUN_SAMPLES = 10
-"""Shortest kept stationary run, samples: 10 against the first release's 6 removed the suite's last false
-detections on a moving ankle (shuffle) at equal accuracy (docs/results/hard_selection.txt)."""
+DEFAULT_STEP_MIN_RUN_SAMPLES = MIN_RUN_SAMPLES
+"""Shortest kept stationary run, samples. 10 removed the suite's last false detections (shuffle) at equal
+suite accuracy (docs/results/hard_selection.txt) but not the kept-aside shuffle's, and cost running with short
+stances a lot elsewhere (evaluate_estimator.py section 6, jog: CKF-3IMU 9 -> 35 deg), so it stays 6."""
 DEFAULT_DISTANCE_NOISE_FLOOR_M2 = 1e-4
 """m² per axis: the smallest noise of the "scaled" distance pseudo-measurement (exact distances get it)."""
 SMOOTHED_SIGMA2_ACC = 100.0
@@ -167,7 +168,7 @@ class EstimatorSettings:
     zupt_gate_chi2: float | None = field(default=None, metadata=bounds(0.0, 1e12))
     step_window_s: float = field(default=0.25, metadata=bounds(0.0, 5.0, min_exclusive=True))
     step_variance_threshold: float = field(default=1.0, metadata=bounds(0.0, 1e6, min_exclusive=True))
-    step_gyro_max_rad_s: float | None = field(default=3.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
+    step_gyro_max_rad_s: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_acc_mean_max_m_s2: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_min_run_samples: int | None = field(default=None, metadata=bounds(1, 100000))
 
@@ -526,7 +527,7 @@ class StreamingEstimator:
     Latency: a standing start waits for its first second; after that each
     sample's estimate comes when the centred step-detection window and the
     shortest kept stationary run have passed, plus one sample for the central
-    difference of the lever arm (0.22 s at 100 Hz with the default 10-sample run), and
+    difference of the lever arm (0.18 s at 100 Hz with the default 6-sample run), and
     :meth:`finish` flushes the end.
 
     Parameters

@@ -215,7 +215,7 @@ class StreamingStationaryDetector:
     The window is centred, so a sample's raw flag is known ``half`` samples
     later, and a run is kept only once it is ``min_run_samples`` long: a
     sample's final flag comes at most ``half + min_run_samples - 1`` samples
-    after it (0.17 s at 100 Hz with a 6-sample run, 0.21 s with the estimator's default 10). :meth:`push` takes one sample's ankle
+    after it (0.17 s at 100 Hz with the default 6-sample run). :meth:`push` takes one sample's ankle
     free-acceleration magnitude (m/s²) and shank angular-rate magnitude (rad/s)
     and returns the flags decided by it, in order; :meth:`finish` those of the
     end (truncated window, as for a whole trial).
