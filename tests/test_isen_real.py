@@ -51,9 +51,9 @@ def test_isen_import_is_plausible_and_agrees_with_vendor(isen):
     for side in ("left", "right"):
         rmse, _, cc = res["pitch"][side]
         assert cc > 0.97 and rmse < 5.0, (side, res["pitch"])
-    # measured knee CC 0.875 / 0.862, hip 0.771 / 0.685; the target 0.9 (mean) is not reached
+    # measured knee CC 0.904 / 0.857, hip 0.816 / 0.674; the target 0.9 (mean) is not quite reached
     knee = [res["rows"][f"{side}_knee_flexion"] for side in ("left", "right")]
     assert min(k[2] for k in knee) > 0.84 and np.mean([k[2] for k in knee]) > 0.86, knee
-    assert max(k[1] for k in knee) < 20.0, knee  # bias-removed RMSE, deg (measured 17.0 / 17.2)
+    assert max(k[1] for k in knee) < 20.0, knee  # bias-removed RMSE, deg (measured 15.7 / 17.5)
     hip = [res["rows"][f"{side}_hip_flexion"][2] for side in ("left", "right")]
     assert min(hip) > 0.65, hip
