@@ -1086,15 +1086,17 @@ class ConstrainedKalmanFilter:
         from .progress import progress_bar
 
         bar = progress_bar(progress, n, n, "ckf")
-        for k0 in range(0, n, chunk):
-            k1 = min(n, k0 + chunk)
-            done = run_filter(k0, k1, self.x, self.P, u, flags, dist, geo, self.knee_limits_rad, self.core, self.dt,
-                              self.floor_z, self.pelvis_z0, self.workspace, self.counters, states, pdiag, empty_x,
-                              empty_p, empty_x, empty_p, self.k)
-            if done != k1:
-                raise FloatingPointError(f"state became non-finite at sample {done}")
-            bar.update(k1 - k0)
-        bar.close()
+        try:
+            for k0 in range(0, n, chunk):
+                k1 = min(n, k0 + chunk)
+                done = run_filter(k0, k1, self.x, self.P, u, flags, dist, geo, self.knee_limits_rad, self.core, self.dt,
+                                  self.floor_z, self.pelvis_z0, self.workspace, self.counters, states, pdiag, empty_x,
+                                  empty_p, empty_x, empty_p, self.k)
+                if done != k1:
+                    raise FloatingPointError(f"state became non-finite at sample {done}")
+                bar.update(k1 - k0)
+        finally:
+            bar.close()
         self.k += n
         return states, pdiag
 

@@ -245,6 +245,10 @@ def _run_synth(args: argparse.Namespace) -> int:
         with atomic_file(staging / "subject.urdf") as tmp:
             shutil.copyfile(args.model, tmp)
         write_trial(staging, trial, model_file="subject.urdf")
+    if model.has_knee_frontal_offsets:
+        offsets = model.knee_frontal_offsets_deg
+        print(f"note: the movement library's knees are plain hinges; the model's knee frontal offsets "
+              f"(L/R {offsets['left']:+.1f}/{offsets['right']:+.1f} deg) are not in this reference")
     print(f"wrote {out}: {args.movement}, {trial.n_samples} samples at {args.rate:g} Hz (seed {args.seed})")
     return 0
 

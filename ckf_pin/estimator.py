@@ -37,7 +37,7 @@ from .initialisation import (
 )
 from .leg import LegGeometry
 from .model import SubjectModel
-from .orientation import OnlineOrientation, OrientationMode, orientation_from_imu
+from .orientation import OnlineOrientation, OrientationMode, headings_shared, orientation_from_imu
 from .preprocessing import (
     MIN_RUN_SAMPLES,
     Preprocessed,
@@ -394,7 +394,8 @@ def prepare_trial(trial: Trial, model: SubjectModel, settings: EstimatorSettings
         standing = {s: r_wi[s][:n0] for s in SENSORS}
         shank_gyr = ({s: trial.sensors[s].gyr for s in ("left_shank", "right_shank")}
                      if settings.shank_yaw_from_walking else None)
-        mountings = standing_mountings(standing, model, stated, shank_gyr, mount_notes)
+        mountings = standing_mountings(standing, model, stated, shank_gyr, mount_notes,
+                                       shared_heading=headings_shared({s: trial.sensors[s] for s in SENSORS}))
         headings = standing_headings(standing, mountings)
     r_wi = {s: headings[s][None] @ r_wi[s] for s in SENSORS}
     start = _start_from(model, rate, {s: r_wi[s][0] for s in SENSORS}, mountings, headings, reference_start)

@@ -10,12 +10,14 @@ them as well as a whole trial:
   unstated mounting's tilt (the segment stands upright), a common heading (the
   shanks face where the pelvis faces), zero velocities and the ankles on the
   floor below the hips. Optionally (not causal) the shank mountings' yaw is
-  found from the walking that follows (:func:`ckf_pin.mounting.heading_from_swing`,
-  at any yaw: also a sensor mounted with its x along the shank).
+  found from the movement that follows (the swing axis of :func:`ckf_pin.mounting.swing_axis`,
+  at any yaw: also a sensor mounted with its x along the shank; its sign from the pelvis's
+  heading, or the prior's, never from the walking direction).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +27,7 @@ from .conventions import POINTS, SEGMENTS, SENSORS, rot_z
 from .errors import InputError
 from .leg import knee_angle
 from .model import SubjectModel
-from .mounting import SEGMENT_UP, heading_from_swing, tilt_mounting
+from .mounting import KNEE_AXIS, SEGMENT_UP, rotation_about, swing_axis, swing_yaw, tilt_mounting
 from .orientation import heading_of
 from .trial import Reference
 
@@ -33,6 +35,9 @@ STANDING_SECONDS = 1.0
 """Length of the standing start, s."""
 STANDING_GYRO_MAX = 0.35
 """rad/s: largest angular rate accepted during the standing start."""
+STANDING_SWING_RATIO_MIN = 10.0
+"""Smallest swing-plane eigenvalue ratio from which the standing start takes a shank's heading from its swing
+(lateral and mixed movements, speedskating and jumping jacks at about 5, give no clear knee axis; walking 20-500)."""
 STANDING_ACC_STD_MAX = 0.6
 """m/s²: largest standard deviation of |acc| accepted during the standing start."""
 START_POINTS = ("mid_pelvis", "left_ankle", "right_ankle")
@@ -139,31 +144,59 @@ def mean_rotation(rotations: np.ndarray) -> np.ndarray:
 def standing_mountings(sensor_to_world_standing: dict[str, np.ndarray], model: SubjectModel,
                        stated: dict[str, np.ndarray | None],
                        shank_gyr_for_yaw: dict[str, np.ndarray] | None = None,
-                       notes: list[str] | None = None) -> dict[str, np.ndarray]:
+                       notes: list[str] | None = None, shared_heading: bool = False) -> dict[str, np.ndarray]:
     """Mountings from a standing period: the tilt of each unstated mounting from gravity.
 
     The segment is taken as upright while standing: each unstated mounting is
     the prior (the model's sensor frame) tilted by the least rotation that puts
     the segment's z along the measured up (:func:`ckf_pin.mounting.tilt_mounting`).
-    ``shank_gyr_for_yaw`` (sensor-frame gyro of the walking that follows, per
+    ``shank_gyr_for_yaw`` (sensor-frame gyro of the movement that follows, per
     shank) turns each unstated shank mounting about up so that its y is the
-    swing axis (:func:`ckf_pin.mounting.heading_from_swing`); a shank that
-    swings too little keeps the prior's heading, with a line in ``notes``.
+    swing axis (:func:`ckf_pin.mounting.swing_axis`, at any yaw). The axis's sign
+    (which way is left) is not taken from the direction of walking, which a
+    standing start does not know (backward steps reverse it): with orientations
+    that share one heading (``shared_heading``: the trial's quaternions, or a
+    magnetometer on every sensor) the sign that makes the shank face where the
+    pelvis faces while standing; otherwise the sign nearest the prior's y. A
+    shank whose swing has no clear axis (eigenvalue ratio below
+    :data:`STANDING_SWING_RATIO_MIN`, or too little swing) keeps the prior's
+    heading, with a line in ``notes``.
     """
-    mountings = stated_or_model_mountings(model, stated)
+    priors = stated_or_model_mountings(model, stated)
+    mountings = dict(priors)
     for sensor in SENSORS:
         if stated.get(sensor) is not None:
             continue
         up_sensor = mean_rotation(sensor_to_world_standing[sensor]).T @ SEGMENT_UP
-        mount = tilt_mounting(mountings[sensor], up_sensor)
-        if sensor != "pelvis" and shank_gyr_for_yaw is not None:
-            try:
-                mount = heading_from_swing(shank_gyr_for_yaw[sensor], mount, mountings[sensor], SEGMENT_UP,
-                                           sensor, "standing start")[0]
-            except InputError as exc:
-                if notes is not None:
-                    notes.append(f"{sensor}: mounting heading kept from the model ({exc.problem})")
-        mountings[sensor] = mount
+        mountings[sensor] = tilt_mounting(priors[sensor], up_sensor)
+    if shank_gyr_for_yaw is None:
+        return mountings
+    pelvis_heading = float(heading_of(mean_rotation(sensor_to_world_standing["pelvis"]) @ mountings["pelvis"].T))
+    for sensor in SENSORS[1:]:
+        if stated.get(sensor) is not None:
+            continue
+        tilt = mountings[sensor]
+        prior_y = tilt @ priors[sensor].T @ KNEE_AXIS
+        try:
+            axis, quality, _ = swing_axis(shank_gyr_for_yaw[sensor], tilt, SEGMENT_UP, prior_y, sensor,
+                                          "standing start")
+        except InputError as exc:
+            if notes is not None:
+                notes.append(f"{sensor}: mounting heading kept from the model ({exc.problem})")
+            continue
+        if quality["swing_eigenvalue_ratio"] < STANDING_SWING_RATIO_MIN:
+            if notes is not None:
+                ratio = quality["swing_eigenvalue_ratio"]
+                notes.append(f"{sensor}: mounting heading kept from the model (the swing has no clear axis: "
+                             f"eigenvalue ratio {ratio:.1f} < {STANDING_SWING_RATIO_MIN:g})")
+            continue
+        candidates = [rotation_about(SEGMENT_UP, swing_yaw(sign * axis, SEGMENT_UP)) @ tilt for sign in (1.0, -1.0)]
+        if shared_heading:
+            r_standing = mean_rotation(sensor_to_world_standing[sensor])
+            mountings[sensor] = min(candidates, key=lambda m: abs(math.remainder(
+                float(heading_of(r_standing @ m.T)) - pelvis_heading, 2.0 * math.pi)))
+        else:
+            mountings[sensor] = candidates[0] if axis @ prior_y >= 0 else candidates[1]
     return mountings
 
 

@@ -206,6 +206,25 @@ class SubjectModel:
         """Knee hinge axis in the shank frame (unit; positive rotation = flexion)."""
         return self._knee_axis_shank[side].copy()
 
+    @property
+    def knee_frontal_offsets_deg(self) -> dict[str, float]:
+        """Per side, the roll of the knee joint's origin (the knee frontal offset), deg."""
+        return {s: float(np.degrees(np.arctan2(r[2, 1], r[2, 2]))) for s, r in self._shank_in_thigh0.items()}
+
+    @property
+    def has_knee_frontal_offsets(self) -> bool:
+        """Whether a thigh and its shank differ at zero knee flexion (a knee joint origin with a rotation)."""
+        return any(not np.allclose(r, np.eye(3), atol=1e-12) for r in self._shank_in_thigh0.values())
+
+    def with_hinge_knees(self) -> SubjectModel:
+        """This subject with the knee joints' origin rotations removed (thigh and shank frames coincide at 0)."""
+        model = pin.Model(self.model)
+        for side in SIDES:
+            jid = self._joint_ids[f"{side}_knee_flexion"]
+            placement = model.jointPlacements[jid]
+            model.jointPlacements[jid] = pin.SE3(np.eye(3), placement.translation.copy())
+        return SubjectModel(model, source=f"{self.source} (knees as plain hinges)")
+
     def knee_limits_rad(self, side: str) -> tuple[float, float]:
         """Knee flexion range of motion from the URDF joint limits, rad."""
         return self._knee_limits[side]

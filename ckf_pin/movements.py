@@ -372,7 +372,13 @@ def plan_to_reference(plan: Plan, model: SubjectModel, standing_height_m: float 
         internal rotation coupled to flexion (:func:`knee_coupling_rad`); the shank
         orientations and knee positions of the reference include it, while hips,
         ankles and segment lengths are unchanged.
+
+    The library's knee is a hinge with the thigh in the shank's sagittal plane: a model with knee
+    frontal offsets is used with its knees as plain hinges (:meth:`SubjectModel.with_hinge_knees`;
+    same lengths and sensor frames), so that feet stay where the plan puts them.
     """
+    if model.has_knee_frontal_offsets:
+        model = model.with_hinge_knees()
     ankles, flags = ankle_trajectories(plan)
     r_p = pelvis_rotations(plan)
     hip_offset = {side: model.leg_geometry(np.eye(3), np.eye(3), np.eye(3))[side].hip_from_mid_pelvis

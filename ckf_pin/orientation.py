@@ -13,7 +13,8 @@ trials) and "online" (VQF's causal filter, sample by sample:
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Mapping
+from typing import Any, Literal
 
 import numpy as np
 
@@ -84,6 +85,15 @@ class OnlineOrientation:
             return np.array(self._vqf.getQuat6D())
         self._vqf.update(gyr_c, acc_c, np.ascontiguousarray(mag, dtype=float))
         return np.array(self._vqf.getQuat9D())
+
+
+def headings_shared(sensors: Mapping[str, Any]) -> bool:
+    """Whether the sensors' orientations share one heading: each has quaternions, or else a magnetometer.
+
+    ``sensors``: recordings with ``quat_wxyz`` and ``mag`` attributes (None when absent). Without
+    both, VQF's 6D orientations each have a heading of their own.
+    """
+    return all(rec.quat_wxyz is not None or rec.mag is not None for rec in sensors.values())
 
 
 def heading_of(rotation: np.ndarray) -> np.ndarray:

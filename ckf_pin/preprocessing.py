@@ -396,6 +396,22 @@ OUTLIER_MADS = 5.0
 """A distance farther than this many median absolute deviations (and 0.1 m) from the running median is an outlier."""
 
 
+MEDIAN_BLOCK_SAMPLES = 8192
+"""Samples per block of :func:`running_median` (memory: block x window values)."""
+
+
+def running_median(x: np.ndarray, half: int) -> np.ndarray:
+    """Median over ``[k - half, k + half]`` of a 1-D signal, edges repeated (``scipy.ndimage.median_filter``'s
+    "nearest"), computed block by block so memory stays at :data:`MEDIAN_BLOCK_SAMPLES` windows."""
+    padded = np.concatenate([np.full(half, x[0]), x, np.full(half, x[-1])])
+    out = np.empty(len(x))
+    width = 2 * half + 1
+    for lo in range(0, len(x), MEDIAN_BLOCK_SAMPLES):
+        hi = min(len(x), lo + MEDIAN_BLOCK_SAMPLES)
+        out[lo:hi] = np.median(np.lib.stride_tricks.sliding_window_view(padded[lo:hi + width - 1], width), axis=1)
+    return out
+
+
 def lowpass_distances(distances_m: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
     """Zero-phase low-pass of measured distances (smoothed mode), keeping missing samples missing.
 
@@ -422,8 +438,7 @@ def lowpass_distances(distances_m: np.ndarray, rate_hz: float, cutoff_hz: float)
         if ok.sum() < 30:
             continue
         filled = np.interp(t, t[ok], d[ok])
-        padded = np.concatenate([np.full(half, filled[0]), filled, np.full(half, filled[-1])])
-        med = np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
+        med = running_median(filled, half)
         resid = np.abs(filled - med)
         mad = float(np.median(resid[ok])) * 1.4826
         bad = ok & (resid > max(OUTLIER_MADS * mad, 0.1))

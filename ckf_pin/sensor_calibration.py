@@ -12,7 +12,8 @@ coordinates) has three degrees of freedom, found in two parts:
 
   - *shanks*, from a functional trial (walking): the principal axis of the shank's angular
     velocity across the segment is its knee (y) axis, at any yaw, signed by forward walking
-    (:func:`ckf_pin.mounting.heading_from_swing`, which the estimator's standing start uses too).
+    (:func:`ckf_pin.mounting.heading_from_swing`; the estimator's standing start uses the same axis but,
+    not knowing the walking direction, signs it by the pelvis's heading or the prior).
   - *pelvis*, by the common-heading rule: while standing the pelvis faces the mean heading of the
     two shanks (symmetric toe-out cancels). This needs orientations that share one heading (the
     trial's quaternions, or a magnetometer on every sensor for VQF's 9D filter); otherwise the
@@ -38,7 +39,7 @@ from .errors import InputError
 from .initialisation import STANDING_ACC_STD_MAX, STANDING_GYRO_MAX, mean_rotation
 from .model import SubjectModel
 from .mounting import heading_from_swing, rotation_about, tilt_mounting
-from .orientation import heading_of, orientation_from_imu
+from .orientation import heading_of, headings_shared, orientation_from_imu
 from .safeio import write_text_atomic
 from .tomlfile import as_list, as_number, as_string, read_toml, refuse_unknown_keys
 from .trial import UNIT_QUAT_TOLERANCE, Trial
@@ -182,16 +183,14 @@ def _up_in_segment(trial: Trial, sensor: str, window: slice, pose: StandingPose,
 def _world_orientations(trial: Trial, window: slice) -> tuple[dict[str, np.ndarray], bool]:
     """Sensor-to-world rotations over the window and whether the sensors share one heading."""
     out = {}
-    shared = True
     for sensor in SENSORS:
         rec = trial.sensors[sensor]
         if rec.quat_wxyz is not None:
             out[sensor] = quat_wxyz_to_matrix(rec.quat_wxyz[window])
             continue
-        shared = shared and rec.mag is not None
         quat = orientation_from_imu(rec.acc, rec.gyr, rec.mag, trial.sampling_rate_hz, mode="offline")
         out[sensor] = quat_wxyz_to_matrix(quat[window])
-    return out, shared
+    return out, headings_shared({s: trial.sensors[s] for s in SENSORS})
 
 
 # --------------------------------------------------------------------------- functional part

@@ -136,38 +136,41 @@ def smooth(kf: ConstrainedKalmanFilter, u: np.ndarray, foot_stationary: np.ndarr
     from .progress import progress_bar
 
     bar = progress_bar(progress, n, 2 * n, "smoother")
-    for k0 in starts:
-        k1 = min(n, k0 + window)
-        checkpoints.append((kf.x.copy(), kf.P.copy(), kf.workspace.rejected_streak.copy()))
-        done = run_filter(k0, k1, kf.x, kf.P, u, flags, dist, geo, kf.knee_limits_rad, kf.core, kf.dt, kf.floor_z,
-                          kf.pelvis_z0, kf.workspace, kf.counters, states, pdiag, empty_x, empty_p, empty_x, empty_p)
-        if done != k1:
-            raise FloatingPointError(f"state became non-finite at sample {done}")
-        bar.update(k1 - k0)
-    kf.k += n
-    smoothed = np.empty((n, N_STATE))
-    st_back = smoother_settings(kf.core)
-    ws, scratch, back_counters = new_workspace(), new_counters(), new_counters()
-    x_prior = np.empty((window, N_STATE))
-    P_prior = np.empty((window, N_STATE, N_STATE))
-    x_post = np.empty((window, N_STATE))
-    P_post = np.empty((window, N_STATE, N_STATE))
-    x_prior_next, P_prior_next = np.zeros(N_STATE), np.eye(N_STATE)
-    chol = np.zeros((N_STATE, N_STATE))
-    for w in range(len(starts) - 1, -1, -1):
-        k0 = starts[w]
-        k1 = min(n, k0 + window)
-        x, P, streak = (c.copy() for c in checkpoints[w])
-        rws = new_workspace()
-        rws.rejected_streak[:] = streak
-        # the recomputation is bitwise the first pass, so it may write the same states again
-        run_filter(k0, k1, x, P, u, flags, dist, geo, kf.knee_limits_rad, kf.core, kf.dt, kf.floor_z, kf.pelvis_z0,
-                   rws, scratch, states, pdiag, x_prior, P_prior, x_post, P_post)
-        has_next = k1 < n
-        rts_window(k0, k1, states, P_post, x_prior, P_prior, x_prior_next, P_prior_next,
-                   smoothed[k1] if has_next else np.zeros(N_STATE), has_next, kf.dt, geo, kf.knee_limits_rad,
-                   st_back, ws, back_counters, smoothed, chol)
-        x_prior_next, P_prior_next = x_prior[0].copy(), P_prior[0].copy()
-        bar.update(k1 - k0)
-    bar.close()
+    try:
+        for k0 in starts:
+            k1 = min(n, k0 + window)
+            checkpoints.append((kf.x.copy(), kf.P.copy(), kf.workspace.rejected_streak.copy()))
+            done = run_filter(k0, k1, kf.x, kf.P, u, flags, dist, geo, kf.knee_limits_rad, kf.core, kf.dt,
+                              kf.floor_z, kf.pelvis_z0, kf.workspace, kf.counters, states, pdiag, empty_x, empty_p,
+                              empty_x, empty_p)
+            if done != k1:
+                raise FloatingPointError(f"state became non-finite at sample {done}")
+            bar.update(k1 - k0)
+        kf.k += n
+        smoothed = np.empty((n, N_STATE))
+        st_back = smoother_settings(kf.core)
+        ws, scratch, back_counters = new_workspace(), new_counters(), new_counters()
+        x_prior = np.empty((window, N_STATE))
+        P_prior = np.empty((window, N_STATE, N_STATE))
+        x_post = np.empty((window, N_STATE))
+        P_post = np.empty((window, N_STATE, N_STATE))
+        x_prior_next, P_prior_next = np.zeros(N_STATE), np.eye(N_STATE)
+        chol = np.zeros((N_STATE, N_STATE))
+        for w in range(len(starts) - 1, -1, -1):
+            k0 = starts[w]
+            k1 = min(n, k0 + window)
+            x, P, streak = (c.copy() for c in checkpoints[w])
+            rws = new_workspace()
+            rws.rejected_streak[:] = streak
+            # the recomputation is bitwise the first pass, so it may write the same states again
+            run_filter(k0, k1, x, P, u, flags, dist, geo, kf.knee_limits_rad, kf.core, kf.dt, kf.floor_z, kf.pelvis_z0,
+                       rws, scratch, states, pdiag, x_prior, P_prior, x_post, P_post)
+            has_next = k1 < n
+            rts_window(k0, k1, states, P_post, x_prior, P_prior, x_prior_next, P_prior_next,
+                       smoothed[k1] if has_next else np.zeros(N_STATE), has_next, kf.dt, geo, kf.knee_limits_rad,
+                       st_back, ws, back_counters, smoothed, chol)
+            x_prior_next, P_prior_next = x_prior[0].copy(), P_prior[0].copy()
+            bar.update(k1 - k0)
+    finally:
+        bar.close()
     return smoothed, states, pdiag, back_counters

@@ -123,7 +123,7 @@ def _to_matrix(table: pa.Table | pa.RecordBatch, names: Sequence[str]) -> np.nda
         row = 0
         for chunk in chunks:
             if chunk.type != pa.float64():
-                chunk = chunk.cast(pa.float64())
+                chunk = chunk.cast(pa.float64(), safe=False)  # integers beyond 2**53 round, as numpy's would
             if chunk.null_count:
                 chunk = chunk.fill_null(np.nan)
             values = chunk.buffers()[1]

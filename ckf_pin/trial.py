@@ -531,96 +531,98 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
                                                                             and reference != "none")
     frames = count_rows(next(iter(meta.sensor_files.values()))) if progress and meta.sensor_files else 0
     bar = progress_bar(progress, frames, n_files, "read", unit="file")
-    trial = Trial(time_s=np.empty(0), sampling_rate_hz=rate, name=meta.name, movement=meta.movement, path=directory)
-    time_ref: np.ndarray | None = None
-    time_source = toml_path  # the file time_ref came from
-    for sensor, csv_path in meta.sensor_files.items():
-        header, data = read_table(csv_path)
-        time_s = _columns(csv_path, header, data, ("time_s",))[:, 0]
-        _check_time(csv_path, time_s, rate)
-        if time_ref is None:
-            check_min_samples(csv_path, len(time_s), rate)
-            time_ref, time_source = time_s, csv_path
-        elif len(time_s) != len(time_ref):
-            raise InputError(str(csv_path), "rows", f"{len(time_s)} samples, but {time_source.name} has "
-                             f"{len(time_ref)}; all sensors must share the same sample times")
-        elif np.max(np.abs(time_s - time_ref)) > 1e-6:
-            raise InputError(str(csv_path), "time_s", f"sample times differ from {time_source.name}; "
-                             "all sensors must share the same sample times")
-        raw_acc = _columns(csv_path, header, data, ACC)
-        raw_gyr = _columns(csv_path, header, data, GYR)
-        check_range(csv_path, ACC, raw_acc, MAX_ACC_M_S2, "m/s²")
-        acc, n_acc = _fill_short_gaps(csv_path, "acc", raw_acc)
-        gyr, n_gyr = _fill_short_gaps(csv_path, "gyr", raw_gyr)
-        check_not_constant(csv_path, "acc_x, acc_y, acc_z", acc)
-        check_not_constant(csv_path, "gyr_x, gyr_y, gyr_z", gyr)
-        mag = _columns(csv_path, header, data, MAG, required=False)
-        if mag is not None:
-            check_range(csv_path, MAG, mag, MAX_MAG, "µT")
-        quat = _columns(csv_path, header, data, QUAT, required=False)
-        if quat is not None:
-            quat, _ = _fill_short_gaps(csv_path, "quat", quat)
-            quat = _check_unit_quaternions(csv_path, "quat_w..quat_z", quat)
-        p999 = float(np.percentile(np.linalg.norm(gyr, axis=1), 99.9))
-        if p999 > GYRO_DEG_S_THRESHOLD:
-            raise InputError(str(csv_path), "gyr_x, gyr_y, gyr_z",
-                             f"angular velocity reaches {p999:.0f}; expected rad/s "
-                             "(this looks like deg/s: multiply by pi/180)")
-        check_range(csv_path, GYR, raw_gyr, MAX_GYR_RAD_S, "rad/s")
-        acc_median = float(np.median(np.linalg.norm(acc, axis=1)))
-        if not 0.3 * STANDARD_GRAVITY < acc_median < 3.0 * STANDARD_GRAVITY:
-            raise InputError(str(csv_path), "acc_x, acc_y, acc_z",
-                             f"median |acc| is {acc_median:.3g}; expected specific force in m/s² "
-                             "(about 9.81 at rest; values near 1 are in g)")
-        trial.sensors[sensor] = SensorRecording(acc=acc, gyr=gyr, mag=mag, quat_wxyz=quat,
-                                                segment_from_sensor=meta.segment_from_sensor[sensor],
-                                                position_m=meta.position_m[sensor],
-                                                interpolated_samples=max(n_acc, n_gyr))
-        bar.update(1)
-    if meta.distance_file is not None:
-        d_path = meta.distance_file
-        header, data = read_table(d_path)
-        d_time = _columns(d_path, header, data, ("time_s",))[:, 0]
-        dist = _columns(d_path, header, data, DISTANCE_COLUMNS)
-        if time_ref is not None:
-            if len(d_time) != len(time_ref):
-                raise InputError(str(d_path), "rows", f"{len(d_time)} samples, but the IMUs have {len(time_ref)}; "
-                                 "distances.csv needs one row per IMU sample (NaN where missing)")
-            if np.max(np.abs(d_time - time_ref)) > 1e-6:
-                raise InputError(str(d_path), "time_s", "sample times differ from the IMUs'")
-        else:
-            _check_time(d_path, d_time, rate)
-        negative = np.argwhere(np.nan_to_num(dist, nan=0.0) < 0)
-        if negative.size:
-            r, c = negative[0]
-            raise InputError(str(d_path), f"{DISTANCE_COLUMNS[c]} (row {r + 2})",
-                             f"negative distance {dist[r, c]:g}; expected metres >= 0")
-        check_range(d_path, DISTANCE_COLUMNS, dist, MAX_DISTANCE_M, "m")
-        trial.distances_m = dist
-        trial.distances_path = d_path
-        trial.distance_sigma_m = meta.distance_sigma_m
-        bar.update(1)
-    if reference not in ("all", "start", "none"):
-        raise ValueError(f"reference must be 'all', 'start' or 'none', got {reference!r}")
-    if meta.reference_file is not None and (reference == "all" or (reference == "start" and time_ref is not None)):
-        r_path = meta.reference_file
-        if reference == "all":
-            ref_time, trial.reference = read_reference(r_path, rate)
-            n_ref = len(ref_time)
-        else:
-            ref_time, start = read_reference(r_path, rate, max_rows=REFERENCE_START_FRAMES)
-            trial.reference = Reference(start.points_world, start.rotations_world, None)
-            trial.reference_partial = True
-            n_ref = count_rows(r_path)
-        if time_ref is None:
-            check_min_samples(r_path, len(ref_time), rate)
-            time_ref = ref_time
-        elif n_ref != len(time_ref):
-            raise InputError(str(r_path), "rows", f"{n_ref} samples, but the IMUs have {len(time_ref)}")
-        elif np.max(np.abs(ref_time - time_ref[:len(ref_time)])) > 1e-6:
-            raise InputError(str(r_path), "time_s", "sample times differ from the IMUs'")
-        bar.update(1)
-    bar.close()
+    try:
+        trial = Trial(time_s=np.empty(0), sampling_rate_hz=rate, name=meta.name, movement=meta.movement, path=directory)
+        time_ref: np.ndarray | None = None
+        time_source = toml_path  # the file time_ref came from
+        for sensor, csv_path in meta.sensor_files.items():
+            header, data = read_table(csv_path)
+            time_s = _columns(csv_path, header, data, ("time_s",))[:, 0]
+            _check_time(csv_path, time_s, rate)
+            if time_ref is None:
+                check_min_samples(csv_path, len(time_s), rate)
+                time_ref, time_source = time_s, csv_path
+            elif len(time_s) != len(time_ref):
+                raise InputError(str(csv_path), "rows", f"{len(time_s)} samples, but {time_source.name} has "
+                                 f"{len(time_ref)}; all sensors must share the same sample times")
+            elif np.max(np.abs(time_s - time_ref)) > 1e-6:
+                raise InputError(str(csv_path), "time_s", f"sample times differ from {time_source.name}; "
+                                 "all sensors must share the same sample times")
+            raw_acc = _columns(csv_path, header, data, ACC)
+            raw_gyr = _columns(csv_path, header, data, GYR)
+            check_range(csv_path, ACC, raw_acc, MAX_ACC_M_S2, "m/s²")
+            acc, n_acc = _fill_short_gaps(csv_path, "acc", raw_acc)
+            gyr, n_gyr = _fill_short_gaps(csv_path, "gyr", raw_gyr)
+            check_not_constant(csv_path, "acc_x, acc_y, acc_z", acc)
+            check_not_constant(csv_path, "gyr_x, gyr_y, gyr_z", gyr)
+            mag = _columns(csv_path, header, data, MAG, required=False)
+            if mag is not None:
+                check_range(csv_path, MAG, mag, MAX_MAG, "µT")
+            quat = _columns(csv_path, header, data, QUAT, required=False)
+            if quat is not None:
+                quat, _ = _fill_short_gaps(csv_path, "quat", quat)
+                quat = _check_unit_quaternions(csv_path, "quat_w..quat_z", quat)
+            p999 = float(np.percentile(np.linalg.norm(gyr, axis=1), 99.9))
+            if p999 > GYRO_DEG_S_THRESHOLD:
+                raise InputError(str(csv_path), "gyr_x, gyr_y, gyr_z",
+                                 f"angular velocity reaches {p999:.0f}; expected rad/s "
+                                 "(this looks like deg/s: multiply by pi/180)")
+            check_range(csv_path, GYR, raw_gyr, MAX_GYR_RAD_S, "rad/s")
+            acc_median = float(np.median(np.linalg.norm(acc, axis=1)))
+            if not 0.3 * STANDARD_GRAVITY < acc_median < 3.0 * STANDARD_GRAVITY:
+                raise InputError(str(csv_path), "acc_x, acc_y, acc_z",
+                                 f"median |acc| is {acc_median:.3g}; expected specific force in m/s² "
+                                 "(about 9.81 at rest; values near 1 are in g)")
+            trial.sensors[sensor] = SensorRecording(acc=acc, gyr=gyr, mag=mag, quat_wxyz=quat,
+                                                    segment_from_sensor=meta.segment_from_sensor[sensor],
+                                                    position_m=meta.position_m[sensor],
+                                                    interpolated_samples=max(n_acc, n_gyr))
+            bar.update(1)
+        if meta.distance_file is not None:
+            d_path = meta.distance_file
+            header, data = read_table(d_path)
+            d_time = _columns(d_path, header, data, ("time_s",))[:, 0]
+            dist = _columns(d_path, header, data, DISTANCE_COLUMNS)
+            if time_ref is not None:
+                if len(d_time) != len(time_ref):
+                    raise InputError(str(d_path), "rows", f"{len(d_time)} samples, but the IMUs have {len(time_ref)}; "
+                                     "distances.csv needs one row per IMU sample (NaN where missing)")
+                if np.max(np.abs(d_time - time_ref)) > 1e-6:
+                    raise InputError(str(d_path), "time_s", "sample times differ from the IMUs'")
+            else:
+                _check_time(d_path, d_time, rate)
+            negative = np.argwhere(np.nan_to_num(dist, nan=0.0) < 0)
+            if negative.size:
+                r, c = negative[0]
+                raise InputError(str(d_path), f"{DISTANCE_COLUMNS[c]} (row {r + 2})",
+                                 f"negative distance {dist[r, c]:g}; expected metres >= 0")
+            check_range(d_path, DISTANCE_COLUMNS, dist, MAX_DISTANCE_M, "m")
+            trial.distances_m = dist
+            trial.distances_path = d_path
+            trial.distance_sigma_m = meta.distance_sigma_m
+            bar.update(1)
+        if reference not in ("all", "start", "none"):
+            raise ValueError(f"reference must be 'all', 'start' or 'none', got {reference!r}")
+        if meta.reference_file is not None and (reference == "all" or (reference == "start" and time_ref is not None)):
+            r_path = meta.reference_file
+            if reference == "all":
+                ref_time, trial.reference = read_reference(r_path, rate)
+                n_ref = len(ref_time)
+            else:
+                ref_time, start = read_reference(r_path, rate, max_rows=REFERENCE_START_FRAMES)
+                trial.reference = Reference(start.points_world, start.rotations_world, None)
+                trial.reference_partial = True
+                n_ref = count_rows(r_path)
+            if time_ref is None:
+                check_min_samples(r_path, len(ref_time), rate)
+                time_ref = ref_time
+            elif n_ref != len(time_ref):
+                raise InputError(str(r_path), "rows", f"{n_ref} samples, but the IMUs have {len(time_ref)}")
+            elif np.max(np.abs(ref_time - time_ref[:len(ref_time)])) > 1e-6:
+                raise InputError(str(r_path), "time_s", "sample times differ from the IMUs'")
+            bar.update(1)
+    finally:
+        bar.close()
     trial.model_path = meta.model_path
     if meta.events_file is not None:
         trial.events = read_events(meta.events_file)

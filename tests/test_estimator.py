@@ -203,7 +203,7 @@ def test_standing_start_finds_shank_sensors_mounted_along_the_shank(asymmetric_m
         r_wi = {s: quat_wxyz_to_matrix(rec.quat_wxyz) for s, rec in trial.sensors.items()}
         notes: list[str] = []
         found[name] = standing_mountings({s: r_wi[s][:n0] for s in r_wi}, asymmetric_model, {s: None for s in r_wi},
-                                         {s: trial.sensors[s].gyr for s in turns}, notes)
+                                         {s: trial.sensors[s].gyr for s in turns}, notes, shared_heading=True)
         assert not notes
     for sensor, turn in turns.items():
         expected = found["prior"][sensor] @ turn
@@ -215,6 +215,53 @@ def test_standing_start_finds_shank_sensors_mounted_along_the_shank(asymmetric_m
     prior = flexion_br(Estimator(settings).estimate(as_prior, asymmetric_model), sim)
     for joint in ("knee_flexion", "hip_flexion"):
         assert abs(turned[joint] - prior[joint]) < 0.3, (joint, turned[joint], prior[joint])
+
+
+@pytest.mark.parametrize("movement", ["walk", "backward-steps"])
+def test_standing_start_signs_the_swing_axis_without_the_walking_direction(asymmetric_model, movement):
+    """Backward steps reverse the swing's skewness; the standing start's shank mountings stay right both with
+    shared headings (the sign that faces the pelvis) and without (the sign nearest the prior), for a sensor
+    turned 40 deg about the shank; a speedskater's lateral swing (no clear knee axis) keeps the prior's heading."""
+    from ckf_pin.conventions import quat_wxyz_to_matrix, rot_z
+    from ckf_pin.initialisation import STANDING_SECONDS, standing_mountings
+    from ckf_pin.movements import synthesize
+
+    walk = synthesize(movement, asymmetric_model, duration_s=20, seed=2, standing_start_s=2.0)
+    sim = simulate_trial(walk.time_s, 100.0, walk.reference, asymmetric_model, SimulationSettings(sigma_dist_m=0.0))
+    turn = rot_z(np.deg2rad(40.0))
+    moved = _remount(_remount(sim, "left_shank", turn), "right_shank", turn)
+    n0 = int(STANDING_SECONDS * 100)
+    for trial, expected in ((sim, {s: np.eye(3) for s in ("left_shank", "right_shank")}),
+                            (moved, {s: turn for s in ("left_shank", "right_shank")})):
+        r_wi = {s: quat_wxyz_to_matrix(rec.quat_wxyz) for s, rec in trial.sensors.items()}
+        for shared in (True, False):
+            found = standing_mountings({s: r_wi[s][:n0] for s in r_wi}, asymmetric_model, {s: None for s in r_wi},
+                                       {s: trial.sensors[s].gyr for s in expected}, [], shared_heading=shared)
+            for sensor, extra in expected.items():
+                truth = asymmetric_model.sensor_placement(sensor)[0] @ extra
+                angle = np.rad2deg(np.arccos(np.clip((np.trace(found[sensor].T @ truth) - 1) / 2, -1, 1)))
+                assert angle < 8.0, (movement, shared, sensor, angle)  # the standing pose's tilt (6.3 deg) remains
+
+
+def test_standing_start_keeps_the_prior_heading_without_a_clear_swing_axis(asymmetric_model):
+    from ckf_pin.conventions import quat_wxyz_to_matrix
+    from ckf_pin.initialisation import STANDING_SECONDS, standing_mountings
+    from ckf_pin.mounting import SEGMENT_UP, tilt_mounting
+    from ckf_pin.movements import synthesize
+
+    skate = synthesize("speedskater", asymmetric_model, duration_s=20, seed=2, standing_start_s=2.0)
+    sim = simulate_trial(skate.time_s, 100.0, skate.reference, asymmetric_model, SimulationSettings(sigma_dist_m=0.0))
+    r_wi = {s: quat_wxyz_to_matrix(rec.quat_wxyz) for s, rec in sim.sensors.items()}
+    n0 = int(STANDING_SECONDS * 100)
+    notes: list[str] = []
+    found = standing_mountings({s: r_wi[s][:n0] for s in r_wi}, asymmetric_model, {s: None for s in r_wi},
+                               {s: sim.sensors[s].gyr for s in ("left_shank", "right_shank")}, notes,
+                               shared_heading=True)
+    assert len(notes) == 2 and all("heading kept from the model" in n for n in notes), notes
+    for sensor in ("left_shank", "right_shank"):
+        prior = asymmetric_model.sensor_placement(sensor)[0]
+        up = (r_wi[sensor][:n0].mean(axis=0)).T @ SEGMENT_UP
+        np.testing.assert_allclose(found[sensor], tilt_mounting(prior, up), atol=1e-3)
 
 
 def test_long_trials_show_a_progress_bar(asymmetric_model, capsys, tmp_path):

@@ -224,3 +224,27 @@ def test_synth_cli_options(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["synth", "walk", "--model", str(template_path()), "--knee-non-hinge-deg", "-1", "-o", str(out)])
     assert exc.value.code == 2 and "--knee-non-hinge-deg" in capsys.readouterr().err
+
+
+
+def test_synthesis_with_a_knee_offset_model_keeps_feet_still(offset_knee_model, capsys, tmp_path):
+    """The movement library's hinge knee with a model whose knees have frontal offsets: the model's knees are
+    used as plain hinges (same lengths), so stationary feet stay still; `synth` says so."""
+    from ckf_pin.calibration import dimensions_from_inputs, write_subject_urdf
+
+    from ckf_pin.cli import main
+    from ckf_pin.conventions import POINTS
+    from ckf_pin.movements import synthesize
+
+    assert offset_knee_model.has_knee_frontal_offsets
+    ref = synthesize("walk", offset_knee_model, duration_s=10, seed=0).reference
+    for j, side in enumerate(("left", "right")):
+        ankle = ref.points_world[:, POINTS.index(f"{side}_ankle")]
+        speed = np.linalg.norm(np.gradient(ankle, axis=0), axis=1) * 100.0
+        assert speed[ref.foot_stationary[:, j]].max() < 0.01, side  # m/s (0.185 before)
+        knee = ref.points_world[:, POINTS.index(f"{side}_knee")]
+        assert np.allclose(np.linalg.norm(ankle - knee, axis=1), offset_knee_model.shank_length_m(side), atol=1e-9)
+    dims = dimensions_from_inputs(height_m=1.72, sex="female", knee_frontal_offset_deg={"left": 9.0, "right": -18.0})
+    urdf = write_subject_urdf(dims, tmp_path / "s.urdf")
+    assert main(["synth", "walk", "--model", str(urdf), "--duration", "3", "-o", str(tmp_path / "t")]) == 0
+    assert "knee frontal offsets (L/R +9.0/-18.0 deg) are not in this reference" in capsys.readouterr().out
