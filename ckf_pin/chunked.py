@@ -139,6 +139,9 @@ class _ChunkReader:
         self._probe: dict[str, list[np.ndarray]] = {}  # the first rows, for the whole-signal checks
         self._probe_rows = 0
         self._probed = False
+        self._distance_probe: list[np.ndarray] = []  # distances until the first rows are seen and ranging started
+        self._distance_probe_finite = 0
+        self._distances_probed = False
         self.chunk_rows = chunk_rows
         self.first_chunk_rows = max(chunk_rows, first_chunk_rows)
         self._readers = {s: _Rechunker(p, max(chunk_rows, 1024)) for s, p in files.sensor_files.items()}
@@ -274,8 +277,15 @@ class _ChunkReader:
                 raise InputError(str(d_path), f"{DISTANCE_COLUMNS[c]} (row {r + 2 + first})",
                                  f"negative distance {dist[r, c]:g}; expected metres >= 0")
             check_range(d_path, DISTANCE_COLUMNS, dist, MAX_DISTANCE_M, "m", first_row=first)
-            if not self._probed:
-                self._probe.setdefault("distances", []).append(dist)
+            if not self._distances_probed:
+                self._distance_probe.append(dist)
+                self._distance_probe_finite += int(np.isfinite(dist).sum())
+                # over the first rows, or on until the ranging starts (all missing is refused only at the end)
+                if final or (self._probe_rows + len(time_ref) >= WHOLE_SIGNAL_CHECK_ROWS
+                             and self._distance_probe_finite > 0):
+                    if self._check_distances is not None:
+                        self._check_distances(d_path, np.concatenate(self._distance_probe))
+                    self._distance_probe, self._distances_probed = [], True
         if not self._probed:
             self._probe_rows += len(time_ref)
             if self._probe_rows >= WHOLE_SIGNAL_CHECK_ROWS or final:
@@ -291,9 +301,6 @@ class _ChunkReader:
             check_not_constant(path, "acc_x, acc_y, acc_z", acc)
             check_not_constant(path, "gyr_x, gyr_y, gyr_z", gyr)
             _check_units(path, acc, gyr)
-        if "distances" in self._probe and self._check_distances is not None:
-            assert self.files.distance_file is not None
-            self._check_distances(self.files.distance_file, np.concatenate(self._probe["distances"]))
         self._probe, self._probed = {}, True
 
 

@@ -189,3 +189,33 @@ def test_every_command_has_a_summary_and_builds():
     assert set(cli.SUMMARIES) == set(cli._COMMANDS)
     parser = cli.build_parser()  # every sub-command built at once
     assert parser.parse_args(["run", "t", "-o", "e.parquet", "--causal"]).causal
+
+
+def test_chunked_run_checks_distances_once_the_ranging_starts(example, tmp_path, monkeypatch):
+    """Distances missing over the first rows of a long trial are not refused while later rows have them; a file
+    with none at all is refused at its end (WHOLE_SIGNAL_CHECK_ROWS made small to keep the trial short)."""
+    import ckf_pin.chunked as chunked
+
+    _, model = example
+    monkeypatch.setattr(chunked, "WHOLE_SIGNAL_CHECK_ROWS", 300)
+    d = tmp_path / "t"
+    shutil.copytree(example_path("treadmill_walk"), d)
+    lines = (d / "distances.csv").read_text().splitlines()
+    header = lines[0].split(",")
+
+    def blank(rows: range) -> None:
+        for row in rows:
+            cells = lines[row].split(",")
+            for name in ("pelvis_left_ankle_m", "pelvis_right_ankle_m"):
+                cells[header.index(name)] = ""
+            lines[row] = ",".join(cells)
+        (d / "distances.csv").write_text("\n".join(lines) + "\n")
+
+    blank(range(1, 501))  # the first 500 samples: ranging not started yet
+    st = EstimatorSettings(mode="causal")
+    run = run_causal_chunked(d, model, st, tmp_path / "late.csv", chunk_rows=100)
+    assert run.n_samples == 1206 and run.counters["distances_used"] > 0
+    blank(range(1, len(lines)))
+    with pytest.raises(InputError, match="no measured distance"):
+        run_causal_chunked(d, model, st, tmp_path / "none.csv", chunk_rows=100)
+    assert not (tmp_path / "none.csv").exists()
