@@ -879,16 +879,3 @@ def trial_files(directory: str | Path) -> list[Path]:
         if directory / name not in files:
             files.append(directory / name)
     return files
-    tables = [meta.get(k) for k in ("distances", "reference")]
-    sensors = meta.get("sensors")
-    if isinstance(sensors, dict):
-        tables += list(sensors.values())
-    for t in tables:
-        if isinstance(t, dict) and isinstance(t.get("file"), str):
-            files.append(directory / t["file"])
-    subject = meta.get("subject")
-    if isinstance(subject, dict) and isinstance(subject.get("model"), str):
-        files.append(directory / subject["model"])
-    for sensor in SENSORS:  # the default names, too
-        files.append(directory / f"{sensor}.csv")
-    return files
