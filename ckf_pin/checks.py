@@ -135,6 +135,27 @@ def check_range(path: str | Path, names: tuple[str, ...], values: np.ndarray, li
                          f"{values[r, c]:.6g} is beyond ±{limit:g} {unit}; expected {unit}{hint}")
 
 
+def check_imu_units(path: str | Path, acc: np.ndarray, gyr: np.ndarray) -> None:
+    """Refuse a gyro that looks like deg/s and an accelerometer that looks like g (both (N, 3)).
+
+    Raises
+    ------
+    InputError
+        Naming the columns and the unit to convert from.
+    """
+    from .conventions import STANDARD_GRAVITY
+    from .trial import GYRO_DEG_S_THRESHOLD
+
+    p999 = float(np.percentile(np.linalg.norm(gyr, axis=1), 99.9))
+    if p999 > GYRO_DEG_S_THRESHOLD:
+        raise InputError(str(path), "gyr_x, gyr_y, gyr_z", f"angular velocity reaches {p999:.0f}; expected rad/s "
+                         "(this looks like deg/s: multiply by pi/180)")
+    acc_median = float(np.median(np.linalg.norm(acc, axis=1)))
+    if not 0.3 * STANDARD_GRAVITY < acc_median < 3.0 * STANDARD_GRAVITY:
+        raise InputError(str(path), "acc_x, acc_y, acc_z", f"median |acc| is {acc_median:.3g}; expected specific "
+                         "force in m/s² (about 9.81 at rest; values near 1 are in g)")
+
+
 def check_min_samples(source: str | Path, n_samples: int, rate_hz: float, what: str = "the trial") -> None:
     """Refuse a trial with fewer than :data:`MIN_TRIAL_SAMPLES` samples.
 
@@ -285,5 +306,5 @@ def check_distance_values(path: str | Path, distances_m: np.ndarray, model: Subj
 
 
 __all__ = ["LIMITS_M", "MAX_LEFT_RIGHT_DIFFERENCE", "MAX_SENSOR_OFFSET_M", "MIN_TRIAL_SAMPLES", "SEGMENT_TO_STATURE",
-           "check_distance_values", "check_distances", "check_min_samples", "check_model_geometry",
+           "check_distance_values", "check_distances", "check_imu_units", "check_min_samples", "check_model_geometry",
            "check_not_constant", "check_range", "check_table_cells", "model_reach_m", "read_table"]

@@ -30,8 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import check_distance_values, check_min_samples, check_not_constant, check_range, check_table_cells
-from .conventions import SENSORS, STANDARD_GRAVITY, quat_wxyz_to_matrix
+from .checks import (
+    check_distance_values,
+    check_imu_units,
+    check_min_samples,
+    check_not_constant,
+    check_range,
+    check_table_cells,
+)
+from .conventions import SENSORS, quat_wxyz_to_matrix
 from .errors import InputError
 from .progress import LONG_TRIAL_FRAMES
 from .tableio import DEFAULT_CHUNK_ROWS, TableWriter, count_rows, iter_table
@@ -39,7 +46,6 @@ from .trial import (
     ACC,
     DISTANCE_COLUMNS,
     GYR,
-    GYRO_DEG_S_THRESHOLD,
     MAG,
     MAX_ACC_M_S2,
     MAX_DISTANCE_M,
@@ -300,20 +306,8 @@ class _ChunkReader:
             acc, gyr = np.concatenate(self._probe[f"acc {sensor}"]), np.concatenate(self._probe[f"gyr {sensor}"])
             check_not_constant(path, "acc_x, acc_y, acc_z", acc)
             check_not_constant(path, "gyr_x, gyr_y, gyr_z", gyr)
-            _check_units(path, acc, gyr)
+            check_imu_units(path, acc, gyr)
         self._probe, self._probed = {}, True
-
-
-def _check_units(path: Path, acc: np.ndarray, gyr: np.ndarray) -> None:
-    """The unit checks of :func:`ckf_pin.trial.read_trial` (gyro in rad/s, accelerometer in m/s²)."""
-    p999 = float(np.percentile(np.linalg.norm(gyr, axis=1), 99.9))
-    if p999 > GYRO_DEG_S_THRESHOLD:
-        raise InputError(str(path), "gyr_x, gyr_y, gyr_z", f"angular velocity reaches {p999:.0f}; expected rad/s "
-                         "(this looks like deg/s: multiply by pi/180)")
-    acc_median = float(np.median(np.linalg.norm(acc, axis=1)))
-    if not 0.3 * STANDARD_GRAVITY < acc_median < 3.0 * STANDARD_GRAVITY:
-        raise InputError(str(path), "acc_x, acc_y, acc_z", f"median |acc| is {acc_median:.3g}; expected specific "
-                         "force in m/s² (about 9.81 at rest; values near 1 are in g)")
 
 
 # --------------------------------------------------------------------------- the run

@@ -127,7 +127,7 @@ class EstimatorSettings:
         Model error added to the declared distance noise, m (joint centres vs the ranging antennas).
     distance_noise_floor_m2 : float or None
         Smallest noise of the "scaled" pseudo-measurement, m² per axis, i.e. what exact distances
-        (sigma_dist 0) get (None: :data:`DEFAULT_DISTANCE_NOISE_FLOOR_M2`; the paper's 1e-4 with ``paper``).
+        (sigma_dist 0) get (None: :data:`DEFAULT_DISTANCE_NOISE_FLOOR_M2`, also with ``paper``).
     gate_reacquire_samples : int or None
         Consecutive gate refusals after which a leg's distance is re-acquired (0: never;
         None: never with ``paper``, else ours).
@@ -144,7 +144,7 @@ class EstimatorSettings:
         Ours: also require the window's mean |u_ankle| below this (m/s²; None: off).
     step_min_run_samples : int or None
         Stationary runs shorter than this many samples are dropped; each estimate of a stream
-        waits for it (None: :data:`DEFAULT_STEP_MIN_RUN_SAMPLES`; 6 with ``paper``).
+        waits for it (None: :data:`DEFAULT_STEP_MIN_RUN_SAMPLES`, also with ``paper``).
     """
 
     algorithm: Algorithm = "ckf-3imu+d"
@@ -231,7 +231,7 @@ class EstimatorSettings:
             distance_model=self.distance_model or ("knee-angle" if self.paper else DEFAULT_DISTANCE_MODEL),
             distance_model_error_m=self.distance_model_error_m,
             scaled_r_floor_m2=(self.distance_noise_floor_m2 if self.distance_noise_floor_m2 is not None
-                               else (1e-4 if self.paper else DEFAULT_DISTANCE_NOISE_FLOOR_M2)),
+                               else DEFAULT_DISTANCE_NOISE_FLOOR_M2),
             gate_reacquire_samples=(self.gate_reacquire_samples if self.gate_reacquire_samples is not None
                                     else (0 if self.paper else DEFAULT_GATE_REACQUIRE_SAMPLES)),
             zupt_gate_chi2=(self.zupt_gate_chi2 if self.zupt_gate_chi2 is not None
@@ -244,7 +244,7 @@ class EstimatorSettings:
         acc = self.step_acc_mean_max_m_s2
         return StepDetection(window_s=self.step_window_s, variance_threshold=self.step_variance_threshold,
                              min_run_samples=(self.step_min_run_samples if self.step_min_run_samples is not None
-                                              else (MIN_RUN_SAMPLES if self.paper else DEFAULT_STEP_MIN_RUN_SAMPLES)),
+                                              else DEFAULT_STEP_MIN_RUN_SAMPLES),
                              gyro_max_rad_s=math.inf if gyro is None or self.paper else gyro,
                              acc_mean_max_m_s2=math.inf if acc is None or self.paper else acc)
 

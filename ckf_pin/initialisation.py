@@ -164,14 +164,15 @@ def standing_mountings(sensor_to_world_standing: dict[str, np.ndarray], model: S
     """
     priors = stated_or_model_mountings(model, stated)
     mountings = dict(priors)
+    standing = {s: mean_rotation(sensor_to_world_standing[s]) for s in SENSORS}
     for sensor in SENSORS:
         if stated.get(sensor) is not None:
             continue
-        up_sensor = mean_rotation(sensor_to_world_standing[sensor]).T @ SEGMENT_UP
+        up_sensor = standing[sensor].T @ SEGMENT_UP
         mountings[sensor] = tilt_mounting(priors[sensor], up_sensor)
     if shank_gyr_for_yaw is None:
         return mountings
-    pelvis_heading = float(heading_of(mean_rotation(sensor_to_world_standing["pelvis"]) @ mountings["pelvis"].T))
+    pelvis_heading = float(heading_of(standing["pelvis"] @ mountings["pelvis"].T))
     for sensor in SENSORS[1:]:
         if stated.get(sensor) is not None:
             continue
@@ -192,9 +193,8 @@ def standing_mountings(sensor_to_world_standing: dict[str, np.ndarray], model: S
             continue
         candidates = [rotation_about(SEGMENT_UP, swing_yaw(sign * axis, SEGMENT_UP)) @ tilt for sign in (1.0, -1.0)]
         if shared_heading:
-            r_standing = mean_rotation(sensor_to_world_standing[sensor])
             mountings[sensor] = min(candidates, key=lambda m: abs(math.remainder(
-                float(heading_of(r_standing @ m.T)) - pelvis_heading, 2.0 * math.pi)))
+                float(heading_of(standing[sensor] @ m.T)) - pelvis_heading, 2.0 * math.pi)))
         else:
             mountings[sensor] = candidates[0] if axis @ prior_y >= 0 else candidates[1]
     return mountings

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal, overload
 
 import numpy as np
 
-from .conventions import POINTS, SEGMENTS, SENSORS, STANDARD_GRAVITY, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from .conventions import POINTS, SEGMENTS, SENSORS, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from .errors import InputError
 from .tableio import TableFormat, count_rows
 from .tomlfile import as_number, as_string, as_table, as_vector, read_toml, refuse_unknown_keys
@@ -522,7 +522,7 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
         sensors, non-UTF-8 or non-numeric cells, NaN or out-of-range values, dead sensors, units
         (deg/s, g), too few samples.
     """
-    from .checks import check_min_samples, check_not_constant, check_range, read_table
+    from .checks import check_imu_units, check_min_samples, check_not_constant, check_range, read_table
     from .progress import progress_bar
 
     meta = read_trial_files(directory, require_sensors)
@@ -562,17 +562,8 @@ def read_trial(directory: str | Path, require_sensors: bool = True, reference: R
             if quat is not None:
                 quat, _ = _fill_short_gaps(csv_path, "quat", quat)
                 quat = _check_unit_quaternions(csv_path, "quat_w..quat_z", quat)
-            p999 = float(np.percentile(np.linalg.norm(gyr, axis=1), 99.9))
-            if p999 > GYRO_DEG_S_THRESHOLD:
-                raise InputError(str(csv_path), "gyr_x, gyr_y, gyr_z",
-                                 f"angular velocity reaches {p999:.0f}; expected rad/s "
-                                 "(this looks like deg/s: multiply by pi/180)")
+            check_imu_units(csv_path, acc, gyr)
             check_range(csv_path, GYR, raw_gyr, MAX_GYR_RAD_S, "rad/s")
-            acc_median = float(np.median(np.linalg.norm(acc, axis=1)))
-            if not 0.3 * STANDARD_GRAVITY < acc_median < 3.0 * STANDARD_GRAVITY:
-                raise InputError(str(csv_path), "acc_x, acc_y, acc_z",
-                                 f"median |acc| is {acc_median:.3g}; expected specific force in m/s² "
-                                 "(about 9.81 at rest; values near 1 are in g)")
             trial.sensors[sensor] = SensorRecording(acc=acc, gyr=gyr, mag=mag, quat_wxyz=quat,
                                                     segment_from_sensor=meta.segment_from_sensor[sensor],
                                                     position_m=meta.position_m[sensor],
