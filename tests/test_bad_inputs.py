@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ckf_pin.urdf import template_path
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from ckf_pin.cli import main
@@ -717,6 +717,7 @@ TOML_VALUES = st.sampled_from(["true", "false", "nan", "inf", "-inf", "1e300", "
 @settings(max_examples=50, deadline=None)
 @given(line=st.integers(0, 60), value=TOML_VALUES, kind=st.sampled_from(["value", "unknown", "drop", "byte"]),
        pos=st.floats(0.0, 1.0), byte=st.sampled_from([b"\xff", b"\x80", b"=", b"[", b"\x00", b"\"", b"x"]))
+@example(line=52, value="0", kind="value", pos=0.0, byte=b"\xff")  # distances.sigma_m = 0 (CI, session 3)
 def test_mutated_trial_toml_refused_or_read_exactly(small_trial, line, value, kind, pos, byte):
     source, original = small_trial
     with tempfile.TemporaryDirectory() as tmp:
@@ -747,7 +748,9 @@ def test_mutated_trial_toml_refused_or_read_exactly(small_trial, line, value, ki
         written = tomllib.loads(data.decode())
         assert (got.name, got.movement) == (written.get("name", "trial"), written.get("movement", ""))
     assert got.model_path == model_there or got.model_path is None
-    assert got.distance_sigma_m == original.distance_sigma_m or got.distance_sigma_m is None
+    # the noise sigma is what the mutated file says (0 is an ideal, noise-free sensor, e.g. a simulation's)
+    said_sigma = tomllib.loads(data.decode()).get("distances", {}).get("sigma_m")
+    assert got.distance_sigma_m == (None if said_sigma is None else float(said_sigma))
     for name, rec in original.sensors.items():
         g = got.sensors[name]
         for attr in ("segment_from_sensor", "position_m"):
