@@ -637,6 +637,7 @@ BAD_BYTES = st.sampled_from([b"x", b"\xff", b"\x00", b";", b'"', b"#", b"\xc3", 
        file=st.sampled_from(["pelvis.csv", "left_shank.csv", "distances.csv", "reference.csv"]),
        row=st.integers(0, 299), col=st.integers(0, 40), value=CELL_VALUES, byte=BAD_BYTES,
        pos=st.floats(0.0, 1.0))
+@example(kind="byte", file="pelvis.csv", row=0, col=0, value="", byte=b"e", pos=0.9140625)  # "0.0388" -> "0e0388"
 def test_mutated_csv_refused_or_read_exactly(small_trial, kind, file, row, col, value, byte, pos):
     source, original = small_trial
     with tempfile.TemporaryDirectory() as tmp:
@@ -680,11 +681,32 @@ def test_mutated_csv_refused_or_read_exactly(small_trial, kind, file, row, col, 
                 data = raw[:k] + byte + raw[k + 1:]
         path.write_bytes(data)
         got = _read_trial_or_refuse(trial)
+        control = _number_written(data, k) if kind == "byte" and got is not None else None
+        if control is not None:  # the byte made another number ("0.0388" -> "0e0388"): read as written
+            path.write_bytes(control)
+            original = _read_trial_or_refuse(trial)
+            assert original is not None, "the mutated file was read but the same number written plainly is refused"
     if got is None:
         return
     if kind == "truncate":  # a shorter but well-formed table: must be refused unless it lost nothing
         assert got.n_samples == original.n_samples
     _assert_same_trial(got, original, missing)
+
+
+def _number_written(data: bytes, k: int) -> bytes | None:
+    """If byte k of a CSV now lies in a cell that still reads as a (different) number, the file with that
+    number written plainly (``repr(float)``); else None."""
+    a = k
+    while a > 0 and data[a - 1:a] not in (b",", b"\n", b"\r"):
+        a -= 1
+    b = k
+    while b < len(data) and data[b:b + 1] not in (b",", b"\n", b"\r"):
+        b += 1
+    try:
+        value = float(data[a:b].decode())
+    except (UnicodeDecodeError, ValueError):
+        return None
+    return data[:a] + repr(value).encode() + data[b:]
 
 
 def _assert_same_trial(got, original, missing) -> None:
