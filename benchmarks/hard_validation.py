@@ -53,6 +53,8 @@ KEPT_ASIDE = ("stop-and-go", "figure-of-eight")
 SEEDS = (0, 1, 2)
 KEPT_ASIDE_SEED = 3
 SIGMAS = (0.0, 0.02, 0.05, 0.1, 0.2)
+RIGID_SUFFIX = "-rigid"
+"""A real source with this suffix: its legs made rigid (ckf_pin.rigidity.rigid_chain), ideal sensors only."""
 
 
 def realistic_sensors() -> dict:
@@ -121,9 +123,17 @@ def make_trial(case: Case):
     from ckf_pin.trial import read_trial
 
     if case.source.startswith("real:"):
-        base = read_trial(_real_sources()[case.source[5:]], require_sensors=False)
+        name, rigid = case.source[5:].removesuffix(RIGID_SUFFIX), case.source.endswith(RIGID_SUFFIX)
+        base = read_trial(_real_sources()[name], require_sensors=False)
         model = SubjectModel.from_urdf(base.model_path)
         time_s, reference, rate = base.time_s, base.reference, base.sampling_rate_hz
+        if rigid:  # the same motion with rigid legs of the model's lengths (what a rigid chain can match)
+            from ckf_pin.rigidity import rigid_chain
+
+            reference = dataclasses.replace(reference, points_world=rigid_chain(
+                reference.points_world, reference.rotations_world,
+                {s: model.thigh_length_m(s) for s in ("left", "right")},
+                {s: model.shank_length_m(s) for s in ("left", "right")}))
     else:
         model = SubjectModel.from_urdf(template_path())
         if case.source not in MOVEMENTS:
@@ -252,6 +262,7 @@ def cases(quick: bool, sigmas: tuple[float, ...] = SIGMAS, aside: bool = True) -
     if aside and not quick:
         out += [Case(m, 0, 0.0, "ideal") for m in movements if m in ("walk", "5-minute-walk", "walk-and-stand")]
         out += [Case(f"real:{r}", 0, 0.0, "ideal") for r in _real_sources()]
+        out += [Case(f"real:treadmill{RIGID_SUFFIX}", 0, 0.0, "ideal")]
     return out
 
 
@@ -329,7 +340,8 @@ def targets(rows: list[dict]) -> list[str]:
               max(walk.values(), default=np.nan), ideal)
         real = _flexion(_select(ideal_rows, source="real:treadmill"))
         if real:
-            check(f"{mode} ideal sensors, sigma 0, the real treadmill walk (hinge knee vs Plug-in-Gait's knee)",
+            check(f"{mode} ideal sensors, sigma 0, the real treadmill walk (its joint centres are no rigid chain: "
+                  "see the rigidity table)",
                   real["real:treadmill"], ideal)
         imu = _flexion(_select(rows, config=f"{mode} defaults", sigma_dist_m=0.1, condition="realistic",
                                algorithm="ckf-3imu"))
@@ -452,6 +464,21 @@ def floor_check() -> list[str]:
     return lines
 
 
+def rigidity_check() -> list[str]:
+    """How far each reference is from a rigid chain, and the knee error exact distances then imply."""
+    from ckf_pin.rigidity import format_rigidity, reference_rigidity
+
+    lines = ["\nReference rigidity (ckf_pin.rigidity): hip-knee and knee-ankle lengths of the reference's joint "
+             "centres, and the RMSE of the knee angle that the exact hip-ankle distance implies through the mean "
+             "lengths (what sigma_dist 0 tells a rigid model; 0 for a rigid chain), deg:"]
+    for source in ("real:treadmill", "real:acclaim-jumps", "walk"):
+        if source.startswith("real:") and source[5:] not in _real_sources():
+            continue
+        trial, _ = make_trial(Case(source, 0, 0.0, "realistic"))
+        lines += format_rigidity(reference_rigidity(trial.reference.points_world), source)
+    return lines
+
+
 def run_case_for(case: Case, select: bool) -> list[dict]:
     """The configurations a case is run with: the selection grid, or the ladder at 0.1 m and the defaults."""
     if select:
@@ -484,7 +511,8 @@ def main(argv: list[str] | None = None) -> int:
             "bias-removed (br) and plain RMSE in degrees, mean of both legs; FP = stationary flags while the true "
             f"ankle moves faster than {MOVING_SPEED_M_S} m/s (samples per trial); recall vs the reference's flags"]
     body = (selection_report(rows) if args.select
-            else report(rows) + "\n" + "\n".join(gate_check()) + "\n" + "\n".join(floor_check()))
+            else report(rows) + "\n" + "\n".join(gate_check()) + "\n" + "\n".join(floor_check())
+            + "\n" + "\n".join(rigidity_check()))
     text = "\n".join(head) + "\n" + body
     print(text)
     if args.output:

@@ -638,6 +638,7 @@ BAD_BYTES = st.sampled_from([b"x", b"\xff", b"\x00", b";", b'"', b"#", b"\xc3", 
        row=st.integers(0, 299), col=st.integers(0, 40), value=CELL_VALUES, byte=BAD_BYTES,
        pos=st.floats(0.0, 1.0))
 @example(kind="byte", file="pelvis.csv", row=0, col=0, value="", byte=b"e", pos=0.9140625)  # "0.0388" -> "0e0388"
+@example(kind="truncate", file="pelvis.csv", row=0, col=0, value="", byte=b"x", pos=0.99999)  # the last cell cut short
 def test_mutated_csv_refused_or_read_exactly(small_trial, kind, file, row, col, value, byte, pos):
     source, original = small_trial
     with tempfile.TemporaryDirectory() as tmp:
@@ -681,8 +682,10 @@ def test_mutated_csv_refused_or_read_exactly(small_trial, kind, file, row, col, 
                 data = raw[:k] + byte + raw[k + 1:]
         path.write_bytes(data)
         got = _read_trial_or_refuse(trial)
-        control = _number_written(data, k) if kind == "byte" and got is not None else None
-        if control is not None:  # the byte made another number ("0.0388" -> "0e0388"): read as written
+        control = None
+        if got is not None and kind in ("byte", "truncate"):  # the cell at the byte or the cut
+            control = _number_written(data, k if kind == "byte" else len(data) - 1)
+        if control is not None:  # another number ("0.0388" -> "0e0388", cut to "0.03"): read as written
             path.write_bytes(control)
             original = _read_trial_or_refuse(trial)
             assert original is not None, "the mutated file was read but the same number written plainly is refused"
