@@ -479,6 +479,61 @@ def rigidity_check() -> list[str]:
     return lines
 
 
+def _best_hinge_flexion_error(rel: np.ndarray, before: np.ndarray, after: np.ndarray, r_shank: np.ndarray,
+                              reference_flexion: np.ndarray, side: str) -> np.ndarray:
+    """Per frame, the knee flexion error of ``before @ Ry(theta) @ after`` at its best theta (thigh known), deg."""
+    from ckf_pin.conventions import knee_angles
+
+    m = np.swapaxes(before, -1, -2) @ rel @ np.swapaxes(after, -1, -2)
+    theta = np.arctan2(m[:, 0, 2], m[:, 0, 0])
+    c, s = np.cos(theta), np.sin(theta)
+    ry = np.zeros((len(theta), 3, 3))
+    ry[:, 0, 0], ry[:, 0, 2], ry[:, 1, 1], ry[:, 2, 0], ry[:, 2, 2] = c, s, 1.0, -s, c
+    r_thigh = r_shank @ np.swapaxes(before @ ry @ after, -1, -2)
+    return np.degrees(knee_angles(r_thigh, r_shank, side)[:, 0]) - reference_flexion
+
+
+def hinge_check() -> list[str]:
+    """The real treadmill walk's knee against two hinge forms, each at its best angle per frame (a bound)."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    from ckf_pin import SubjectModel
+    from ckf_pin.conventions import SEGMENTS, knee_angles
+    from ckf_pin.trial import read_trial
+
+    base = read_trial(_real_sources()["treadmill"], require_sensors=False)
+    model = SubjectModel.from_urdf(base.model_path)
+    lines = ["\nHinge check (the real treadmill walk; each frame's best hinge angle with the reference's thigh known, "
+             "then its knee flexion against the reference's, RMSE deg; a bound on what a hinge form can match):"]
+    for side in ("left", "right"):
+        r_t = base.reference.rotations_world[:, SEGMENTS.index(f"{side}_thigh")]
+        r_s = base.reference.rotations_world[:, SEGMENTS.index(f"{side}_shank")]
+        ok = np.isfinite(r_t).all(axis=(1, 2)) & np.isfinite(r_s).all(axis=(1, 2))
+        r_t, r_s = r_t[ok], r_s[ok]
+        rel = np.swapaxes(r_t, -1, -2) @ r_s
+        flexion = np.degrees(knee_angles(r_t, r_s, side)[:, 0])
+        roll = np.radians(model.knee_frontal_offsets_deg[side])
+        before = np.broadcast_to(Rotation.from_euler("x", roll).as_matrix(), rel.shape)
+        e_model = _best_hinge_flexion_error(rel, before, np.broadcast_to(np.eye(3), rel.shape), r_s, flexion, side)
+
+        def residual(rotvec: np.ndarray, rel: np.ndarray = rel) -> np.ndarray:
+            after = Rotation.from_rotvec(rotvec).as_matrix()
+            m = rel @ after.T
+            theta = np.arctan2(m[:, 0, 2], m[:, 0, 0])
+            return (Rotation.from_euler("y", theta[:, None]).inv() * Rotation.from_matrix(m)).magnitude()
+
+        start = Rotation.from_matrix(rel[np.argmin(np.abs(flexion))]).as_rotvec()  # the straightest frame's
+        after = Rotation.from_rotvec(least_squares(residual, start).x).as_matrix()
+        fitted_deg = np.degrees(np.linalg.norm(Rotation.from_matrix(after).as_rotvec()))
+        e_after = _best_hinge_flexion_error(rel, np.broadcast_to(np.eye(3), rel.shape),
+                                            np.broadcast_to(after, rel.shape), r_s, flexion, side)
+        lines.append(f"  {side:5s}  the model's form (frontal roll {np.degrees(roll):.1f} deg before the hinge, axis "
+                     f"fixed in the shank): {np.sqrt(np.mean(e_model ** 2)):.2f};  a constant rotation after the hinge "
+                     f"(axis fixed in the thigh, fitted: {fitted_deg:.1f} deg): {np.sqrt(np.mean(e_after ** 2)):.2f}")
+    return lines
+
+
 def run_case_for(case: Case, select: bool) -> list[dict]:
     """The configurations a case is run with: the selection grid, or the ladder at 0.1 m and the defaults."""
     if select:
@@ -512,7 +567,7 @@ def main(argv: list[str] | None = None) -> int:
             f"ankle moves faster than {MOVING_SPEED_M_S} m/s (samples per trial); recall vs the reference's flags"]
     body = (selection_report(rows) if args.select
             else report(rows) + "\n" + "\n".join(gate_check()) + "\n" + "\n".join(floor_check())
-            + "\n" + "\n".join(rigidity_check()))
+            + "\n" + "\n".join(rigidity_check()) + "\n" + "\n".join(hinge_check()))
     text = "\n".join(head) + "\n" + body
     print(text)
     if args.output:

@@ -200,6 +200,16 @@ def _run_import(args: argparse.Namespace) -> int:
           f"{np.round(rec.belt_velocity_m_s, 3).tolist()} m/s")
     if rec.events is not None:
         print(f"wrote {out}/events.csv: {len(rec.events)} foot strikes and foot offs")
+    from .rigidity import reference_rigidity
+
+    rig = reference_rigidity(rec.reference.points_world)
+    if all(r["thigh_m"] is not None for r in rig.values()):
+        print("note: the reference's legs are not rigid (ckf_pin.rigidity): hip-knee length range "
+              + " / ".join(f"{1e3 * r['thigh_m']['range']:.0f}" for r in rig.values()) + " mm, knee-ankle "
+              + " / ".join(f"{1e3 * r['shank_m']['range']:.0f}" for r in rig.values()) + " mm (left / right); "
+              "exact pelvis-ankle distances imply a knee angle off by "
+              + " / ".join(f"{r['implied_knee_rmse_deg']:.1f}" for r in rig.values())
+              + " deg RMS through a rigid model, a floor for any validation against this reference")
     return 0
 
 

@@ -63,7 +63,7 @@ def test_treadmill_is_turned_into_overground_walking(gaitalytics_c3d):
         assert np.median(speed[flags[:, j]]) < 0.15
 
 
-def test_calibrate_from_c3d(gaitalytics_c3d, tmp_path):
+def test_calibrate_from_c3d(gaitalytics_c3d, tmp_path, capsys):
     dims = calibrate_from_c3d(gaitalytics_c3d)
     assert 0.38 < dims.thigh_m["left"] < 0.45 and 0.38 < dims.shank_m["right"] < 0.46
     out = tmp_path / "s.urdf"
@@ -72,6 +72,8 @@ def test_calibrate_from_c3d(gaitalytics_c3d, tmp_path):
     assert model.thigh_length_m("left") == pytest.approx(dims.thigh_m["left"], abs=1e-9)
     trial_dir = tmp_path / "trial"
     assert main(["import-c3d", str(gaitalytics_c3d), "-o", str(trial_dir)]) == 0
+    said = capsys.readouterr().out  # Plug-in-Gait's joint centres: the import says how far from rigid they are
+    assert "not rigid" in said and "hip-knee length range 26 / 26 mm" in said
     assert main(["simulate", str(trial_dir), "--sigma-dist", "0.05", "--seed", "3"]) == 0
     trial = read_trial(trial_dir)
     assert trial.n_samples == 1206 and trial.distance_sigma_m == 0.05
