@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conventions import POINTS, SIDES
+from .conventions import POINTS, SEGMENTS, SIDES
 
 KNEE_BANDS_DEG = ((0.0, 15.0), (15.0, 30.0), (30.0, 180.0))
 """Knee-angle bands (deg, lower bound inclusive) the implied-angle error is also given for."""
@@ -116,8 +116,6 @@ def rigid_chain(points_world: np.ndarray, rotations_world: np.ndarray, thigh_m: 
     -------
     ndarray, shape (N, 7, 3)
     """
-    from .conventions import SEGMENTS
-
     out = np.array(points_world, dtype=float, copy=True)
     rot = np.asarray(rotations_world)
     for side in SIDES:
