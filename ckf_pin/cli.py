@@ -38,15 +38,20 @@ def _xyz(text: str) -> list[float]:
     return values
 
 
-def _finite(text: str) -> float:
-    """argparse type: a finite number (not nan or inf)."""
+def _finite_float(text: str, not_a_number: str, not_finite: str) -> float:
+    """``float(text)``, finite; else argparse's error "expected ..., got 'text'" with the words given."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected {not_a_number}, got {text!r}") from None
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected {not_finite}, got {text!r}")
     return value
+
+
+def _finite(text: str) -> float:
+    """argparse type: a finite number (not nan or inf)."""
+    return _finite_float(text, "a number", "a finite number")
 
 
 def _at_most(limit: float, base: Callable[[str], float]) -> Callable[[str], float]:
@@ -62,11 +67,8 @@ def _at_most(limit: float, base: Callable[[str], float]) -> Callable[[str], floa
 
 def _non_negative(text: str) -> float:
     """argparse type: a finite number >= 0 (argparse names the option in its error)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
+    value = _finite_float(text, "a number >= 0", "a number >= 0")
+    if value < 0:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
     return value
 
