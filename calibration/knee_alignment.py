@@ -21,10 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ckf_pin.conventions import POINTS, SEGMENTS
+from ckf_pin.conventions import POINTS, SEGMENTS, SIDES
 from ckf_pin.errors import InputError
 
-SIDES = ("left", "right")
 MIN_FRAMES = 10
 """Fewest frames with finite hip, knee and shank data accepted per side."""
 

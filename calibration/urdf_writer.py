@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 import yourdfpy
 
+from ckf_pin.conventions import rot_x
+
 from .subject import SubjectDimensions
 
 KNEE_RANGE_DEG = (0.0, 160.0)
@@ -53,12 +55,6 @@ def _translation(xyz) -> np.ndarray:
     t = np.eye(4)
     t[:3, 3] = xyz
     return t
-
-
-def _roll(angle_rad: float) -> np.ndarray:
-    """Rotation about x by ``angle_rad``, (3, 3)."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def _visual(name: str, geometry: yourdfpy.Geometry, xyz=(0, 0, 0), material=_BONE) -> yourdfpy.Visual:
@@ -125,7 +121,7 @@ def build_robot(dims: SubjectDimensions) -> yourdfpy.Robot:
         lo, hi = KNEE_RANGE_DEG
         knee_origin = _translation((0.0, 0.0, -thigh))
         # the knee's frontal offset: the shank frame rolled about x against the thigh (the hinge stays the shank's y)
-        knee_origin[:3, :3] = _roll(math.radians(dims.knee_frontal_offset_deg.get(side, 0.0)))
+        knee_origin[:3, :3] = rot_x(math.radians(dims.knee_frontal_offset_deg.get(side, 0.0)))
         joints.append(yourdfpy.Joint(
             name=f"{side}_knee_flexion", type="revolute", parent=f"{side}_thigh",
             child=f"{side}_shank", origin=knee_origin,

@@ -39,7 +39,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import InputError
-from .safeio import atomic_file, write_text_atomic
+from .safeio import write_text_atomic
 
 if typing.TYPE_CHECKING:
     from .ckf import Algorithm
@@ -208,8 +208,7 @@ def run_trial(directory: str, settings: BatchSettings, out_dir: str) -> dict:
         result = Estimator(settings.estimator_settings()).estimate(trial, model)
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        with atomic_file(out / ESTIMATE_FILE) as tmp:
-            write_estimate(tmp, result)
+        write_estimate(out / ESTIMATE_FILE, result)  # atomic itself
         outputs = [ESTIMATE_FILE]
         summary: dict[str, float] = {}
         alignment = (event_alignment(trial.time_s, result.pose.foot_stationary, trial.events)

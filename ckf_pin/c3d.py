@@ -222,7 +222,7 @@ def read_c3d(path: str | Path, treadmill: bool | None = None, cutoff_hz: float =
     pts = lowpass(np.stack([points[p] for p in POINTS], axis=1), rate, cutoff_hz)
     r_all = np.stack([smooth_rotations(rots[s], rate, cutoff_hz).as_matrix() for s in SEGMENTS], axis=1)
     elapsed_s = np.arange(len(pts)) / rate  # from the first kept frame
-    first_frame_s = first_frame_time(c3d)
+    first_frame_s = first_frame_time(c3d, rate)
     time_s = first_frame_s + (keep[0] + np.arange(len(pts))) / rate
 
     belt = _belt_velocity(pts, rate) if treadmill is not False else np.zeros(3)
@@ -244,7 +244,6 @@ def read_c3d(path: str | Path, treadmill: bool | None = None, cutoff_hz: float =
 
 EVENT_LABELS = {"foot strike": "foot_strike", "foot off": "foot_off"}
 """C3D event labels (case-insensitive) and the trial's event names."""
-EVENT_CONTEXTS = {"left": "left", "right": "right"}
 
 
 def _param(c3d, group: str, name: str) -> np.ndarray | None:
@@ -255,13 +254,13 @@ def _param(c3d, group: str, name: str) -> np.ndarray | None:
     return np.asarray(entry["value"])
 
 
-def first_frame_time(c3d) -> float:
-    """Time of the file's first frame, s: ``(first frame - 1) / POINT:RATE`` (1-based frame numbers).
+def first_frame_time(c3d, rate: float) -> float:
+    """Time of the file's first frame, s: ``(first frame - 1) / rate`` (1-based frame numbers; ``rate``: the
+    validated POINT:RATE, Hz).
 
     The first frame comes from ``TRIAL:ACTUAL_START_FIELD`` (low word + 65536 high word, so that frames beyond
     65535 are represented) when present, else from the header (ezc3d's ``first_frame``, already 0-based).
     """
-    rate = float(np.asarray(c3d["parameters"]["POINT"]["RATE"]["value"]).ravel()[0])
     start = _param(c3d, "TRIAL", "ACTUAL_START_FIELD")
     if start is not None and start.size >= 1:
         words = [int(w) & 0xFFFF for w in start.ravel()[:2]]
@@ -295,7 +294,8 @@ def read_c3d_events(c3d, source: str = "c3d") -> Events | None:
     out_t, out_side, out_event = [], [], []
     for i in range(n):
         kind = EVENT_LABELS.get(str(labels[i]).strip().lower())
-        side = EVENT_CONTEXTS.get(str(contexts[i]).strip().lower())
+        context = str(contexts[i]).strip().lower()
+        side = context if context in SIDES else None
         if kind is None or side is None:
             continue
         out_t.append(60.0 * float(times[0, i]) + float(times[1, i]))

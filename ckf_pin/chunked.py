@@ -40,7 +40,7 @@ from .checks import (
 )
 from .conventions import SENSORS, quat_wxyz_to_matrix
 from .errors import InputError
-from .progress import LONG_TRIAL_FRAMES
+from .progress import LONG_TRIAL_FRAMES, progress_bar
 from .tableio import DEFAULT_CHUNK_ROWS, TableWriter, count_rows, iter_table
 from .trial import (
     ACC,
@@ -454,11 +454,7 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
     with_distances = settings.algorithm == "ckf-3imu+d"
 
     total = count_rows(files.sensor_files["pelvis"]) if progress else 0
-    bar = None
-    if progress and total >= progress_min_frames:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, desc="causal", unit="frame", unit_scale=True, leave=False)
+    bar = progress_bar(progress, total, total, "causal", min_frames=progress_min_frames)
     online: dict = {}
     raw = _Window()  # sensor-level samples not yet pre-processed (plus the one before them)
     win = _Window()  # pre-processed samples waiting for their flags and the filter
@@ -533,8 +529,7 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
             writer.write(columns)
             n_done = f1
             win.keep_from(f1 - context)
-            if bar is not None:
-                bar.update(f1 - f0)
+            bar.update(f1 - f0)
         if files.reference_file is not None:
             n_ref = count_rows(files.reference_file)
             if n_ref != n_done:
@@ -546,8 +541,7 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
             writer.__exit__(type(exc), exc, exc.__traceback__)
         raise
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     writer.__exit__(None, None, None)
     assert kf is not None
     return ChunkedRun(Path(output), n_done, kf.counters_dict(), notes if settings.use_lever_arm else [], chunks)

@@ -570,9 +570,6 @@ def _viz_inputs(args):
 def _run_view(args: argparse.Namespace) -> int:
     from .viz import serve_forever, write_html
 
-    if args.speed <= 0:
-        from .errors import InputError
-        raise InputError("command line", "--speed", f"expected a positive number, got {args.speed}")
     if args.html:
         from .trial import trial_files
         _output_file(args.html, [args.estimate, *(trial_files(args.reference) if args.reference else []),
@@ -724,8 +721,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     for algorithm in ("ckf-3imu", "ckf-3imu+d"):
         result = Estimator(EstimatorSettings(algorithm=algorithm), progress=True).estimate(trial, model)
         est_path = out / f"{algorithm}.csv"
-        with atomic_file(est_path) as tmp:
-            write_estimate(tmp, result)
+        write_estimate(est_path, result)  # atomic itself
         metrics = evaluate(result.pose, trial.reference)
         write_metrics(metrics, out / f"{algorithm}.metrics")
         print()
@@ -831,7 +827,6 @@ def _import_mocap_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help=f"AMC frame rate (default {DEFAULT_AMC_RATE_HZ:g} Hz, the CMU database's); BVH states its own")
     p.add_argument("--movement", default="")
-    p.add_argument("--force", action="store_true", help="overwrite an existing trial directory")
     p.set_defaults(func=_run_import_mocap)
 
 
@@ -867,7 +862,6 @@ def _calibrate_sensors_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--static-seconds", type=_positive, default=None, metavar="S",
                    help="use at most this much of the quiet start, s (default: all of it)")
     p.add_argument("--output", "-o", required=True, metavar="MOUNTS.toml")
-    p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.set_defaults(func=_run_calibrate_sensors)
 
 
@@ -966,6 +960,8 @@ FORCE_HELP = {
     "demo": "write into an existing, non-empty demo directory",
     "export": "replace an existing output",
     "import-imu": "write into an existing, non-empty trial directory",
+    "import-mocap": "overwrite an existing trial directory",
+    "calibrate-sensors": "overwrite an existing output",
 }
 """Commands that write, and what ``--force`` allows them (no command ever writes over its inputs)."""
 
@@ -1051,7 +1047,7 @@ def _with_force(name: str, add: Callable[[argparse.ArgumentParser], None]
 
     def build(p: argparse.ArgumentParser) -> None:
         add(p)
-        if name in FORCE_HELP and not any("--force" in a.option_strings for a in p._actions):
+        if name in FORCE_HELP:
             p.add_argument("--force", action="store_true", help=FORCE_HELP[name])
 
     return build

@@ -24,8 +24,9 @@ class _NoBar:
         return None
 
 
-def progress_bar(enabled: bool, frames: int, total: int, desc: str, unit: str = "frame") -> Any:
-    """A tqdm bar when ``enabled`` and the trial is long (``frames`` >= :data:`LONG_TRIAL_FRAMES`), else a no-op.
+def progress_bar(enabled: bool, frames: int, total: int, desc: str, unit: str = "frame",
+                 min_frames: int = LONG_TRIAL_FRAMES) -> Any:
+    """A tqdm bar when ``enabled`` and the trial is long (``frames`` >= ``min_frames``), else a no-op.
 
     Parameters
     ----------
@@ -37,12 +38,14 @@ def progress_bar(enabled: bool, frames: int, total: int, desc: str, unit: str = 
         Steps of this bar (frames, files or sensors).
     desc, unit : str
         The bar's label and unit.
+    min_frames : int
+        The shortest trial that shows the bar (default :data:`LONG_TRIAL_FRAMES`).
 
     Returns
     -------
     object with ``update(n)``, ``close()`` and use as a context manager.
     """
-    if not enabled or frames < LONG_TRIAL_FRAMES:
+    if not enabled or frames < min_frames:
         return _NoBar()
     from tqdm import tqdm
 

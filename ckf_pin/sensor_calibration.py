@@ -36,7 +36,7 @@ import numpy as np
 
 from .conventions import SENSORS, matrix_to_quat_wxyz, quat_wxyz_to_matrix, rot_y
 from .errors import InputError
-from .initialisation import STANDING_ACC_STD_MAX, STANDING_GYRO_MAX, mean_rotation
+from .initialisation import STANDING_ACC_STD_MAX, STANDING_GYRO_MAX, mean_rotation, stated_or_model_mountings
 from .model import SubjectModel
 from .mounting import heading_from_swing, rotation_about, tilt_mounting
 from .orientation import heading_of, headings_shared, orientation_from_imu
@@ -235,12 +235,11 @@ def calibrate_mounts(static: Trial, model: SubjectModel, functional: Trial | Non
     methods: dict[str, dict[str, str]] = {}
     quality: dict[str, dict[str, float]] = {}
     ups: dict[str, np.ndarray] = {}
-    priors: dict[str, np.ndarray] = {}
+    priors = stated_or_model_mountings(model, {s: static.sensors[s].segment_from_sensor for s in SENSORS})
     for sensor in SENSORS:
         rec = static.sensors[sensor]
         quality[sensor] = _static_quality(rec.acc[window], rec.gyr[window], sensor, source)
-        prior = rec.segment_from_sensor if rec.segment_from_sensor is not None else model.sensor_placement(sensor)[0]
-        priors[sensor] = prior
+        prior = priors[sensor]
         up_sensor = rec.acc[window].mean(axis=0)
         up_sensor /= np.linalg.norm(up_sensor)
         up_seg = _up_in_segment(static, sensor, window, pose, pelvis_tilt_deg, source)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal, overload
 
 import numpy as np
 
-from .conventions import POINTS, SEGMENTS, SENSORS, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from .conventions import POINTS, SEGMENTS, SENSORS, SIDES, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from .errors import InputError
 from .tableio import TableFormat, count_rows
 from .tomlfile import as_number, as_string, as_table, as_vector, read_toml, refuse_unknown_keys
@@ -38,7 +38,6 @@ POINT_COLUMNS = tuple(f"{p}_{a}" for p in POINTS for a in "xyz")
 SEGMENT_COLUMNS = tuple(f"{s}_quat_{c}" for s in SEGMENTS for c in "wxyz")
 EVENT_COLUMNS = ("time_s", "side", "event")
 EVENT_KINDS = ("foot_strike", "foot_off")
-EVENT_SIDES = ("left", "right")
 EVENTS_FILE = "events.csv"
 """Default name of a trial's gait events, read when present even without an ``[events]`` table."""
 
@@ -271,16 +270,10 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
 # --------------------------------------------------------------------------- checks
 def _check_time(path: Path, time_s: np.ndarray, rate_hz: float, first_row: int = 0) -> None:
     """Refuse missing, non-increasing or irregular times (``first_row``: data row of ``time_s[0]``, for messages)."""
-    if np.any(~np.isfinite(time_s)):
-        row = int(np.flatnonzero(~np.isfinite(time_s))[0]) + 2 + first_row
-        raise InputError(str(path), f"time_s (row {row})", "missing time; every row needs a time")
+    _check_increasing(path, time_s, first_row)
     steps = np.diff(time_s)
     if len(steps) == 0:
         return
-    bad = np.flatnonzero(steps <= 0)
-    if bad.size:
-        raise InputError(str(path), f"time_s (row {bad[0] + 3 + first_row})",
-                         f"time does not increase ({time_s[bad[0]]:.6g} then {time_s[bad[0] + 1]:.6g} s)")
     dt = 1.0 / rate_hz
     median = float(np.median(steps))
     if abs(median - dt) > RATE_TOLERANCE * dt:
@@ -293,14 +286,15 @@ def _check_time(path: Path, time_s: np.ndarray, rate_hz: float, first_row: int =
                          f"irregular step {steps[k]:.6g} s; expected {dt:.6g} s (resample to a constant rate)")
 
 
-def _check_increasing(path: Path, time_s: np.ndarray) -> None:
-    """Finite, strictly increasing times (for files without a stated rate, such as estimates)."""
+def _check_increasing(path: Path, time_s: np.ndarray, first_row: int = 0) -> None:
+    """Finite, strictly increasing times (for files without a stated rate, such as estimates; ``first_row``: the
+    data row of ``time_s[0]``, for messages)."""
     if np.any(~np.isfinite(time_s)):
-        row = int(np.flatnonzero(~np.isfinite(time_s))[0]) + 2
+        row = int(np.flatnonzero(~np.isfinite(time_s))[0]) + 2 + first_row
         raise InputError(str(path), f"time_s (row {row})", "missing time; every row needs a time")
     bad = np.flatnonzero(np.diff(time_s) <= 0)
     if bad.size:
-        raise InputError(str(path), f"time_s (row {bad[0] + 3})",
+        raise InputError(str(path), f"time_s (row {bad[0] + 3 + first_row})",
                          f"time does not increase ({time_s[bad[0]]:.6g} then {time_s[bad[0] + 1]:.6g} s)")
 
 
@@ -692,8 +686,8 @@ def read_events(path: Path) -> Events:
         if not math.isfinite(t):
             raise InputError(str(path), f"time_s (row {k})", f"expected a time in seconds, got {row[it]!r}")
         side, kind = row[iside].strip(), row[ievent].strip()
-        if side not in EVENT_SIDES:
-            raise InputError(str(path), f"side (row {k})", f"expected one of {', '.join(EVENT_SIDES)}, got {side!r}")
+        if side not in SIDES:
+            raise InputError(str(path), f"side (row {k})", f"expected one of {', '.join(SIDES)}, got {side!r}")
         if kind not in EVENT_KINDS:
             raise InputError(str(path), f"event (row {k})", f"expected one of {', '.join(EVENT_KINDS)}, got {kind!r}")
         times.append(t)
