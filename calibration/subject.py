@@ -12,6 +12,7 @@ from ckf_pin.errors import InputError
 from ckf_pin.tomlfile import as_number, as_string, as_table, as_vector, read_toml, refuse_unknown_keys
 
 from .anthropometry import lengths_from_stature
+from .knee_alignment import MAX_HINGE_ROTATION_DEG
 
 SEXES = ("male", "female")
 
@@ -61,6 +62,12 @@ class SubjectDimensions:
         hinge is about the shank's y); positive tilts the thigh towards the shank's +y (left).
         Written as the roll of the knee joint's origin; measured by
         :func:`ckf_pin.calibration.knee_frontal_offsets_deg`.
+    knee_hinge_deg : dict
+        ``{"left": (thigh_z, thigh_x, shank_z, shank_x), ...}``, deg (missing: the frontal offset's
+        hinge): the knee as ``Rz(thigh_z) Rx(thigh_x) Ry(flexion) Rz(shank_z) Rx(shank_x)`` from
+        the thigh frame to the shank frame, a hinge whose axis is fixed in both segments. Written
+        as the knee joint origin's rotation and axis; fitted by
+        :func:`ckf_pin.calibration.fit_knee_hinges`. A side has this or a frontal offset, not both.
     """
 
     pelvis_width_m: float
@@ -71,6 +78,13 @@ class SubjectDimensions:
     sex: str | None = None
     name: str = "subject"
     knee_frontal_offset_deg: dict[str, float] = field(default_factory=dict)
+    knee_hinge_deg: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
+
+    def knee_hinge_of(self, side: str) -> tuple[float, float, float, float]:
+        """The side's knee hinge ``(thigh_z, thigh_x, shank_z, shank_x)``, deg (a frontal offset is ``(0, offset, 0, 0)``)."""
+        if side in self.knee_hinge_deg:
+            return tuple(float(v) for v in self.knee_hinge_deg[side])  # type: ignore[return-value]
+        return (0.0, float(self.knee_frontal_offset_deg.get(side, 0.0)), 0.0, 0.0)
 
     def with_default_sensors(self) -> SubjectDimensions:
         """Fill in sensor positions that were not given."""
@@ -124,6 +138,20 @@ class SubjectDimensions:
                     or abs(offset) > MAX_KNEE_FRONTAL_OFFSET_DEG):
                 raise InputError(source, f"knee_frontal_offset_deg.{side}",
                                  f"expected a finite angle within ±{MAX_KNEE_FRONTAL_OFFSET_DEG:g} deg, got {offset!r}")
+        for side, hinge in self.knee_hinge_deg.items():
+            name = f"knee_hinge_deg.{side}"
+            if side not in ("left", "right"):
+                raise InputError(source, name, "unknown side; expected left or right")
+            values = list(hinge) if isinstance(hinge, (list, tuple, np.ndarray)) else None
+            if (values is None or len(values) != 4
+                    or any(isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v)
+                           or abs(v) > MAX_HINGE_ROTATION_DEG for v in values)):
+                raise InputError(source, name, f"expected 4 finite angles (thigh z, thigh x, shank z, shank x) within "
+                                 f"±{MAX_HINGE_ROTATION_DEG:g} deg, got {hinge!r}")
+            if self.knee_frontal_offset_deg.get(side, 0.0) != 0.0:
+                raise InputError(source, f"knee_frontal_offset_deg.{side}, {name}",
+                                 "a knee has a frontal offset or a hinge fit, not both (the hinge's thigh x is the "
+                                 "frontal offset)")
         for sensor, pos in self.sensor_position_m.items():
             if sensor not in ("pelvis", "left_shank", "right_shank"):
                 raise InputError(source, f"sensor {sensor}",
@@ -153,6 +181,7 @@ def dimensions_from_inputs(
     name: str = "subject",
     source: str = "command line",
     knee_frontal_offset_deg: dict[str, float] | None = None,
+    knee_hinge_deg: dict[str, tuple[float, float, float, float]] | None = None,
 ) -> SubjectDimensions:
     """Combine anthropometric predictions and measured lengths.
 
@@ -198,6 +227,7 @@ def dimensions_from_inputs(
         },
         sensor_position_m={k: np.asarray(v, dtype=float) for k, v in (sensor_position_m or {}).items()},
         knee_frontal_offset_deg=dict(knee_frontal_offset_deg or {}),
+        knee_hinge_deg={k: tuple(v) for k, v in (knee_hinge_deg or {}).items()},  # type: ignore[misc]
         stature_m=height_m,
         sex=sex,
         name=name,
@@ -213,7 +243,7 @@ def _positive(source: str, name: str, value: float) -> None:
 SUBJECT_FILE_KEYS = {
     "name", "height_m", "sex", "pelvis_width_m", "thigh_m", "shank_m",
     "left_thigh_m", "right_thigh_m", "left_shank_m", "right_shank_m", "sensor_position_m",
-    "knee_frontal_offset_deg",
+    "knee_frontal_offset_deg", "knee_hinge_deg",
 }
 
 
@@ -248,4 +278,9 @@ def dimensions_from_toml(path: str | Path) -> SubjectDimensions:
         refuse_unknown_keys(path, table, ("left", "right"), prefix="knee_frontal_offset_deg.", noun="side")
         data["knee_frontal_offset_deg"] = {k: as_number(path, f"knee_frontal_offset_deg.{k}", v, unit="deg")
                                            for k, v in table.items()}
+    if "knee_hinge_deg" in data:
+        table = as_table(path, "knee_hinge_deg", data["knee_hinge_deg"])
+        refuse_unknown_keys(path, table, ("left", "right"), prefix="knee_hinge_deg.", noun="side")
+        data["knee_hinge_deg"] = {k: tuple(as_vector(path, f"knee_hinge_deg.{k}", v, 4, unit="deg"))
+                                  for k, v in table.items()}
     return dimensions_from_inputs(source=str(path), **data)

@@ -6,8 +6,8 @@ along the segment; the pelvis frame's origin is mid-pelvis):
 ``pelvis`` (root; a free-flyer is added when Pinocchio loads the model)
   per side: ``<side>_hip_flexion`` -> ``<side>_hip_adduction`` ->
   ``<side>_hip_internal_rotation`` (revolute, Y-X-Z order) -> ``<side>_thigh``
-  -> ``<side>_knee_flexion`` (revolute about the shank y axis, 0..160 deg) ->
-  ``<side>_shank``; fixed frames ``<side>_hip``, ``<side>_knee``, ``<side>_ankle``
+  -> ``<side>_knee_flexion`` (revolute, 0..160 deg; about the shank y axis, or the fitted
+  hinge of :attr:`SubjectDimensions.knee_hinge_deg`) -> ``<side>_shank``; fixed frames ``<side>_hip``, ``<side>_knee``, ``<side>_ankle``
   at the joint centres and ``pelvis_imu``, ``<side>_shank_imu`` at the sensors.
 
 Three revolute joints are used for each hip instead of a spherical joint so
@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import yourdfpy
 
-from ckf_pin.conventions import rot_x
 
+from .knee_alignment import hinge_rotations
 from .subject import SubjectDimensions
 
 KNEE_RANGE_DEG = (0.0, 160.0)
@@ -120,12 +120,15 @@ def build_robot(dims: SubjectDimensions) -> yourdfpy.Robot:
         joints.append(joint)
         lo, hi = KNEE_RANGE_DEG
         knee_origin = _translation((0.0, 0.0, -thigh))
-        # the knee's frontal offset: the shank frame rolled about x against the thigh (the hinge stays the shank's y)
-        knee_origin[:3, :3] = rot_x(math.radians(dims.knee_frontal_offset_deg.get(side, 0.0)))
+        # the knee's hinge `before Ry(theta) after`, written as origin rotation `before after` and axis
+        # `after^T y` (the same rotation); a frontal offset alone is before = Rx(offset), after = I
+        before, after = hinge_rotations(dims.knee_hinge_of(side))
+        knee_origin[:3, :3] = before @ after
+        knee_axis = after.T @ np.array(KNEE_AXIS, dtype=float)
         joints.append(yourdfpy.Joint(
             name=f"{side}_knee_flexion", type="revolute", parent=f"{side}_thigh",
             child=f"{side}_shank", origin=knee_origin,
-            axis=np.array(KNEE_AXIS), limit=yourdfpy.Limit(
+            axis=knee_axis, limit=yourdfpy.Limit(
                 effort=300.0, velocity=20.0, lower=math.radians(lo), upper=math.radians(hi))))
         links.append(yourdfpy.Link(name=f"{side}_shank", visuals=[
             _visual(f"{side}_tibia", _cylinder(0.03, shank), xyz=(0, 0, -shank / 2)),
@@ -159,7 +162,9 @@ def urdf_string(dims: SubjectDimensions) -> str:
                + (f" sex={dims.sex}" if dims.sex else "")
                + (" knee_frontal_offset_deg(left,right)=({:.4g},{:.4g})".format(
                    *(dims.knee_frontal_offset_deg.get(s, 0.0) for s in ("left", "right")))
-                  if any(dims.knee_frontal_offset_deg.values()) else "") + " -->\n")
+                  if any(dims.knee_frontal_offset_deg.values()) else "")
+               + "".join(f" knee_hinge_deg.{side}=({','.join(f'{v:.4g}' for v in hinge)})"
+                         for side, hinge in sorted(dims.knee_hinge_deg.items())) + " -->\n")
     head, sep, tail = text.partition("?>\n")
     return head + sep + comment + tail if sep else comment + text
 

@@ -38,7 +38,7 @@ from .checks import (
     check_range,
     check_table_cells,
 )
-from .conventions import SENSORS, quat_wxyz_to_matrix
+from .conventions import SENSORS, SIDES, quat_wxyz_to_matrix
 from .errors import InputError
 from .progress import LONG_TRIAL_FRAMES, progress_bar
 from .tableio import DEFAULT_CHUNK_ROWS, TableWriter, count_rows, iter_table
@@ -446,6 +446,7 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
         _, ref = read_reference(files.reference_file, rate, max_rows=REFERENCE_START_FRAMES)
         reference_start = ReferenceStart.from_reference(ref)
     n0 = max(2, int(STANDING_SECONDS * rate))
+    knee_axes = {s: model.knee_axis_thigh(s) for s in SIDES}
     arms, notes = lever_arms_segment(model, files.position_m, str(files.directory / "trial.toml"))
     arms_used = arms if settings.use_lever_arm else None
     central = settings.angular_acceleration == "central"
@@ -521,7 +522,7 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
             geo = pack_geometry(geometry)
             assert kf is not None
             states = _filter_block(kf, block["u"], flags, block["dist"], geo)
-            pose = poses_from_states(states, rotations, geometry, flags)
+            pose = poses_from_states(states, rotations, geometry, flags, knee_axes)
             columns = estimate_columns(block["time"], pose, joint_angles_rad(pose.rotations_world), "causal")
             if writer is None:
                 names = list(columns)

@@ -111,8 +111,8 @@ def _calibrate_parser(p: argparse.ArgumentParser) -> None:
     for sensor in ("pelvis", "left-shank", "right-shank"):
         sensors.add_argument(f"--{sensor}-imu", type=_xyz, metavar="X,Y,Z")
     p.add_argument("--knee-alignment-from", metavar="TRIAL_DIR",
-                   help="measure each knee's frontal offset (the thigh out of the shank's sagittal plane) from this "
-                        "trial's optical reference (--from-c3d measures it from the recording itself)")
+                   help="fit each knee's hinge (its axis in the thigh and shank frames) to this trial's optical "
+                        "reference (--from-c3d fits it to the recording itself)")
     p.add_argument("--name", default="subject", help="robot name in the URDF")
     p.add_argument("--output", "-o", required=True, metavar="URDF", help="file to write")
     p.set_defaults(func=_run_calibrate)
@@ -141,7 +141,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     if args.knee_alignment_from:
         from dataclasses import replace
 
-        from .calibration import knee_frontal_offsets_deg
+        from .calibration import fit_knee_hinges
         from .errors import InputError
         from .trial import read_trial
 
@@ -149,16 +149,22 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         if ref_trial.reference is None:
             raise InputError(args.knee_alignment_from, "reference", "no reference.csv; --knee-alignment-from needs "
                              "a trial with an optical reference (import-c3d, import-mocap)")
-        offsets = knee_frontal_offsets_deg(ref_trial.reference.points_world, ref_trial.reference.rotations_world,
-                                           str(args.knee_alignment_from))
-        dims = replace(dims, knee_frontal_offset_deg=offsets).validate(str(args.knee_alignment_from))
+        fits = fit_knee_hinges(ref_trial.reference.points_world, ref_trial.reference.rotations_world,
+                               str(args.knee_alignment_from))
+        dims = replace(dims, knee_frontal_offset_deg={},
+                       knee_hinge_deg={side: fit.hinge_deg for side, fit in fits.items()}
+                       ).validate(str(args.knee_alignment_from))
     out = write_subject_urdf(dims, args.output)
-    offsets = dims.knee_frontal_offset_deg
     print(f"wrote {out}: pelvis width {dims.pelvis_width_m:.3f} m, thigh L/R "
           f"{dims.thigh_m['left']:.3f}/{dims.thigh_m['right']:.3f} m, shank L/R "
-          f"{dims.shank_m['left']:.3f}/{dims.shank_m['right']:.3f} m, knee frontal offset L/R "
-          f"{offsets.get('left', 0.0):+.1f}/{offsets.get('right', 0.0):+.1f} deg")
+          f"{dims.shank_m['left']:.3f}/{dims.shank_m['right']:.3f} m, {_knee_hinge_text(dims)}")
     return 0
+
+
+def _knee_hinge_text(dims) -> str:
+    """The subject's knee hinges in words (thigh z/x, shank z/x rotations; a frontal offset alone is thigh x)."""
+    return "knee hinge (thigh z/x, shank z/x) L " + ", R ".join(
+        "/".join(f"{v:+.1f}" for v in dims.knee_hinge_of(side)) for side in ("left", "right")) + " deg"
 
 
 @command("import-c3d")
@@ -202,6 +208,7 @@ def _run_import(args: argparse.Namespace) -> int:
           f"{np.round(rec.belt_velocity_m_s, 3).tolist()} m/s")
     if rec.events is not None:
         print(f"wrote {out}/events.csv: {len(rec.events)} foot strikes and foot offs")
+    print(f"fitted from the segment orientations: {_knee_hinge_text(dims)}")
     from .rigidity import reference_rigidity
 
     rig = reference_rigidity(rec.reference.points_world)

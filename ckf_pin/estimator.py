@@ -452,7 +452,8 @@ class Estimator:
             states, pdiag = kf.run(pre.free_acceleration, pre.foot_stationary, prepared.distances_m, geo,
                                    progress=self.progress)
             counters = kf.counters_dict()
-        pose = poses_from_states(states, pre.rotations, prepared.geometry, pre.foot_stationary)
+        pose = poses_from_states(states, pre.rotations, prepared.geometry, pre.foot_stationary,
+                                 {s: model.knee_axis_thigh(s) for s in SIDES})
         scores = {}
         if trial.reference is not None and trial.reference.foot_stationary is not None:
             from .preprocessing import flag_scores
@@ -697,8 +698,39 @@ class StreamingEstimator:
 
 
 # --------------------------------------------------------------------------- post-processing
+def thigh_rotations(knee_to_hip_world: np.ndarray, knee_axis_world: np.ndarray,
+                    knee_axis_thigh: np.ndarray) -> np.ndarray:
+    """Thigh orientations from the thigh's line and the knee axis (both in the world frame).
+
+    The thigh frame's z runs from the knee to the hip, and the knee axis has the constant direction
+    ``knee_axis_thigh`` in it; the rotation maps the thigh-frame triad of (z, the axis's part
+    normal to z) onto the world one.
+
+    Parameters
+    ----------
+    knee_to_hip_world : ndarray, shape (N, 3)
+        m (any length).
+    knee_axis_world : ndarray, shape (N, 3)
+        Unit.
+    knee_axis_thigh : ndarray, shape (3,)
+        Unit, not along the thigh's z.
+
+    Returns
+    -------
+    ndarray, shape (N, 3, 3)
+        Thigh-to-world rotations.
+    """
+    z_w = normalize(knee_to_hip_world)
+    y_w = normalize(knee_axis_world - np.sum(knee_axis_world * z_w, axis=-1, keepdims=True) * z_w)
+    world = np.stack([np.cross(y_w, z_w), y_w, z_w], axis=-1)
+    a = np.asarray(knee_axis_thigh, dtype=float)
+    y_t = normalize(np.array([a[0], a[1], 0.0]))
+    thigh = np.stack([np.cross(y_t, (0.0, 0.0, 1.0)), y_t, (0.0, 0.0, 1.0)], axis=-1)
+    return world @ thigh.T
+
+
 def poses_from_states(states: np.ndarray, rotations: dict[str, np.ndarray], geometry: dict[str, LegGeometry],
-                      foot_stationary: np.ndarray) -> Reference:
+                      foot_stationary: np.ndarray, knee_axis_thigh: dict[str, np.ndarray]) -> Reference:
     """Post-processing (spec 6): joint centres and segment orientations from constrained states.
 
     Parameters
@@ -709,6 +741,8 @@ def poses_from_states(states: np.ndarray, rotations: dict[str, np.ndarray], geom
     geometry : dict
         Per side, the :class:`~ckf_pin.leg.LegGeometry` of the samples.
     foot_stationary : ndarray, shape (N, 2)
+    knee_axis_thigh : dict
+        Per side, the knee axis in the thigh frame (:meth:`SubjectModel.knee_axis_thigh`).
     """
     n = len(states)
     pts = np.empty((n, len(POINTS), 3))
@@ -724,10 +758,8 @@ def poses_from_states(states: np.ndarray, rotations: dict[str, np.ndarray], geom
         pts[:, POINTS.index(f"{side}_hip")] = hip
         pts[:, POINTS.index(f"{side}_knee")] = knee
         pts[:, POINTS.index(f"{side}_ankle")] = ankle
-        z_t = normalize(hip - knee)
-        x_t = normalize(np.cross(geo.knee_axis, z_t))
-        y_t = np.cross(z_t, x_t)
-        rots[:, SEGMENTS.index(f"{side}_thigh")] = np.stack([x_t, y_t, z_t], axis=-1)
+        rots[:, SEGMENTS.index(f"{side}_thigh")] = thigh_rotations(
+            hip - knee, geo.knee_axis, knee_axis_thigh[side])
         rots[:, SEGMENTS.index(f"{side}_shank")] = rotations[f"{side}_shank"]
     return Reference(pts, rots, np.asarray(foot_stationary, dtype=bool).copy())
 

@@ -379,10 +379,10 @@ def subject_dimensions(imported: MocapImport, name: str = "subject") -> SubjectD
     """Subject dimensions from the skeleton's own segment lengths (means over frames), validated.
 
     Pelvis width = hip-hip, thigh = hip-knee, shank = knee-ankle, per side, and each knee's
-    frontal offset (:func:`ckf_pin.calibration.knee_frontal_offsets_deg`); through
+    hinge (:func:`ckf_pin.calibration.fit_knee_hinges`); through
     :func:`ckf_pin.calibration.dimensions_from_inputs` (plausibility checks, default sensor positions).
     """
-    from .calibration import dimensions_from_inputs, knee_frontal_offsets_deg
+    from .calibration import dimensions_from_inputs, fit_knee_hinges
 
     ref = imported.reference
 
@@ -393,7 +393,8 @@ def subject_dimensions(imported: MocapImport, name: str = "subject") -> SubjectD
         pelvis_width_m=mean_dist("left_hip", "right_hip"),
         left_thigh_m=mean_dist("left_hip", "left_knee"), right_thigh_m=mean_dist("right_hip", "right_knee"),
         left_shank_m=mean_dist("left_knee", "left_ankle"), right_shank_m=mean_dist("right_knee", "right_ankle"),
-        knee_frontal_offset_deg=knee_frontal_offsets_deg(ref.points_world, ref.rotations_world, imported.source),
+        knee_hinge_deg={side: fit.hinge_deg for side, fit in
+                        fit_knee_hinges(ref.points_world, ref.rotations_world, imported.source).items()},
         name=name, source=imported.source)
 
 

@@ -38,7 +38,7 @@ EXPECTED_HIP_AXES = {
     "left": {"flexion": (0, -1, 0), "adduction": (-1, 0, 0), "internal_rotation": (0, 0, -1)},
     "right": {"flexion": (0, -1, 0), "adduction": (1, 0, 0), "internal_rotation": (0, 0, 1)},
 }
-MAX_KNEE_AXIS_TILT_RAD = np.deg2rad(20.0)
+MAX_KNEE_AXIS_TILT_RAD = np.deg2rad(60.0)
 
 
 @dataclass(frozen=True)
@@ -163,8 +163,9 @@ class SubjectModel:
             axis = self._joint_axis_world0[f"{side}_knee_flexion"]
             shank_y = rot[f"{side}_shank"][:, 1]
             if np.arccos(np.clip(axis @ shank_y, -1, 1)) > MAX_KNEE_AXIS_TILT_RAD:
-                raise ModelError(f"{self.source}: {side}_knee_flexion axis is more than 20 deg "
-                                 "from the shank's y axis (positive = flexion)")
+                raise ModelError(f"{self.source}: {side}_knee_flexion axis is more than "
+                                 f"{np.degrees(MAX_KNEE_AXIS_TILT_RAD):.0f} deg from the shank's y axis "
+                                 "(positive = flexion)")
         # Geometry in segment frames (neutral pose: the thighs share the pelvis orientation; a shank differs
         # from its thigh by the knee joint origin's rotation, the knee's frontal offset).
         self._shank_in_thigh0 = {s: rot[f"{s}_thigh"].T @ rot[f"{s}_shank"] for s in SIDES}
@@ -206,6 +207,10 @@ class SubjectModel:
         """Knee hinge axis in the shank frame (unit; positive rotation = flexion)."""
         return self._knee_axis_shank[side].copy()
 
+    def knee_axis_thigh(self, side: str) -> np.ndarray:
+        """Knee hinge axis in the thigh frame (unit; fixed in the thigh as in the shank)."""
+        return self._shank_in_thigh0[side] @ self._knee_axis_shank[side]
+
     @property
     def knee_frontal_offsets_deg(self) -> dict[str, float]:
         """Per side, the roll of the knee joint's origin (the knee frontal offset), deg."""
@@ -213,16 +218,21 @@ class SubjectModel:
 
     @property
     def has_knee_frontal_offsets(self) -> bool:
-        """Whether a thigh and its shank differ at zero knee flexion (a knee joint origin with a rotation)."""
-        return any(not np.allclose(r, np.eye(3), atol=1e-12) for r in self._shank_in_thigh0.values())
+        """Whether a knee is not a plain hinge about y (a knee joint origin with a rotation, or another axis)."""
+        return (any(not np.allclose(r, np.eye(3), atol=1e-12) for r in self._shank_in_thigh0.values())
+                or any(not np.allclose(a, (0.0, 1.0, 0.0), atol=1e-12) for a in self._knee_axis_shank.values()))
 
     def with_hinge_knees(self) -> SubjectModel:
-        """This subject with the knee joints' origin rotations removed (thigh and shank frames coincide at 0)."""
+        """This subject with plain hinge knees: no origin rotation, the axis the shank's y (frames coincide at 0)."""
         model = pin.Model(self.model)
         for side in SIDES:
             jid = self._joint_ids[f"{side}_knee_flexion"]
             placement = model.jointPlacements[jid]
             model.jointPlacements[jid] = pin.SE3(np.eye(3), placement.translation.copy())
+            old = model.joints[jid]
+            plain = pin.JointModelRY()
+            plain.setIndexes(jid, old.idx_q, old.idx_v)
+            model.joints[jid] = plain
         return SubjectModel(model, source=f"{self.source} (knees as plain hinges)")
 
     def knee_limits_rad(self, side: str) -> tuple[float, float]:

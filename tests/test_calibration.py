@@ -132,15 +132,116 @@ def test_knee_frontal_offset_is_measured_from_a_reference_and_reaches_the_urdf(t
         half = knee_frontal_offsets_deg(ref.points_world[part], ref.rotations_world[part])
         assert all(abs(half[s] - whole[s]) < 0.5 for s in whole), half
     out = tmp_path / "aligned.urdf"
-    assert run_cli("calibrate", "--height", "1.75", "--sex", "male", "--knee-alignment-from",
-                   str(example_path("treadmill_walk")), "-o", str(out)) == 0
-    assert "knee frontal offset L/R +8.7/-18.3 deg" in capsys.readouterr().out
+    subject = tmp_path / "s.toml"
+    subject.write_text('height_m = 1.75\nsex = "male"\n[knee_frontal_offset_deg]\n'
+                       + "".join(f"{s} = {whole[s]!r}\n" for s in whole))
+    assert run_cli("calibrate", "--subject", str(subject), "-o", str(out)) == 0
+    assert "knee hinge (thigh z/x, shank z/x) L +0.0/+8.7/+0.0/+0.0, R +0.0/-18.3/+0.0/+0.0 deg" in (
+        capsys.readouterr().out)
     model = SubjectModel.from_urdf(out)
     eye = np.repeat(np.eye(3)[None], 1, axis=0)
     for side in ("left", "right"):
         g = model.leg_geometry(eye, eye, eye)[side]
         thigh_up = -g.knee_from_hip_straight[0] / model.thigh_length_m(side)  # shank frame = world here
         assert np.degrees(np.arcsin(thigh_up[1])) == pytest.approx(whole[side], abs=1e-6)
+
+
+def _hinge_motion(hinge_deg, n=400, seed=0):
+    """Random thigh orientations and a knee ``before Ry(theta) after`` flexing 0-70 deg."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from ckf_pin.calibration.knee_alignment import hinge_rotations
+    from ckf_pin.conventions import rot_y
+
+    before, after = hinge_rotations(hinge_deg)
+    theta = np.radians(35.0 - 35.0 * np.cos(np.linspace(0.0, 6 * np.pi, n)))
+    r_thigh = Rotation.random(n, random_state=seed).as_matrix()
+    r_shank = r_thigh @ before @ rot_y(theta) @ after
+    rotations = np.repeat(np.eye(3)[None, None], n, axis=0).repeat(5, axis=1)
+    for side in ("left", "right"):
+        rotations[:, 1 if side == "left" else 3] = r_thigh
+        rotations[:, 2 if side == "left" else 4] = r_shank
+    points = np.zeros((n, 7, 3))
+    for k, (hip, knee) in enumerate(((1, 2), (4, 5))):
+        points[:, knee] = points[:, hip] - 0.4 * r_thigh[:, :, 2]
+    return points, rotations, theta
+
+
+@pytest.mark.parametrize("hinge", [(0.0, 0.0, 0.0, 0.0), (0.0, 8.0, 0.0, 0.0), (5.0, -12.0, 20.0, 15.0),
+                                   (11.0, 17.0, -36.0, -27.0)])
+def test_knee_hinge_fit_recovers_the_hinge_and_the_urdf_reproduces_it(hinge, tmp_path):
+    """A knee built as ``Rz Rx Ry(theta) Rz Rx`` is fitted back within 0.3 deg (the ridge's pull), the URDF
+    written with it poses the shank by that rotation at every angle, and its knee angle is theta."""
+    import numpy as np
+
+    from ckf_pin.calibration import dimensions_from_inputs, fit_knee_hinges, write_subject_urdf
+    from ckf_pin.calibration.knee_alignment import hinge_rotations
+    from ckf_pin.conventions import rot_y
+
+    points, rotations, theta = _hinge_motion(hinge)
+    fits = fit_knee_hinges(points, rotations)
+    for side in ("left", "right"):
+        assert np.allclose(fits[side].hinge_deg, hinge, atol=0.3), fits[side]
+        assert fits[side].misfit_deg < 0.05
+    dims = dimensions_from_inputs(height_m=1.75, sex="male", knee_hinge_deg={"left": hinge, "right": hinge})
+    model = SubjectModel.from_urdf(write_subject_urdf(dims, tmp_path / "h.urdf"))
+    before, after = hinge_rotations(hinge)
+    for angle in (0.0, 0.4, 1.2):
+        q = model.configuration(np.zeros(3), np.eye(3), {s: np.zeros(3) for s in ("left", "right")},
+                                {"left": angle, "right": angle})
+        for side in ("left", "right"):
+            r_t, _ = model.frame_placement(q, f"{side}_thigh")
+            r_s, _ = model.frame_placement(q, f"{side}_shank")
+            assert np.allclose(r_t.T @ r_s, before @ rot_y(angle) @ after, atol=1e-12)
+            assert model.knee_flexion_from_rotations(r_t, r_s, side) == pytest.approx(angle, abs=1e-12)
+            assert np.allclose(model.knee_axis_thigh(side), before @ np.array([0.0, 1.0, 0.0]), atol=1e-12)
+    plain = model.with_hinge_knees()
+    assert not plain.has_knee_frontal_offsets and model.has_knee_frontal_offsets == any(hinge)
+    assert all(np.allclose(plain.knee_axis_shank(s), (0, 1, 0)) for s in ("left", "right"))
+    assert plain.thigh_length_m("left") == pytest.approx(model.thigh_length_m("left"), abs=1e-12)
+
+
+def test_knee_hinge_fit_of_the_treadmill_walk(tmp_path, capsys):
+    """On the Vicon walk the fitted hinge leaves 2-4 deg of misfit against 13-17 deg for the frontal offset
+    alone, both halves of the recording agree within 2 deg, and ``--knee-alignment-from`` writes it."""
+    import numpy as np
+
+    from ckf_pin.calibration import fit_knee_hinges
+    from ckf_pin.examples import example_path
+    from ckf_pin.trial import read_trial
+
+    ref = read_trial(example_path("treadmill_walk")).reference
+    n = len(ref.points_world)
+    whole = fit_knee_hinges(ref.points_world, ref.rotations_world)
+    for side, fit in whole.items():
+        assert 2.0 < fit.misfit_deg < 4.0 and 13.0 < fit.frontal_offset_misfit_deg < 18.0, fit
+        for part in (slice(0, n // 2), slice(n // 2, n)):
+            half = fit_knee_hinges(ref.points_world[part], ref.rotations_world[part])[side]
+            assert np.allclose(half.hinge_deg, fit.hinge_deg, atol=2.0), (half, fit)
+    out = tmp_path / "aligned.urdf"
+    assert run_cli("calibrate", "--height", "1.75", "--sex", "male", "--knee-alignment-from",
+                   str(example_path("treadmill_walk")), "-o", str(out)) == 0
+    printed = capsys.readouterr().out
+    left = "/".join(f"{v:+.1f}" for v in whole["left"].hinge_deg)
+    assert f"knee hinge (thigh z/x, shank z/x) L {left}" in printed
+    model = SubjectModel.from_urdf(out)
+    for side in ("left", "right"):
+        assert np.degrees(np.arccos(model.knee_axis_shank(side)[1])) > 15.0  # the fitted axis, not the shank's y
+
+
+def test_knee_hinge_refusals(tmp_path, capsys):
+    bad = tmp_path / "s.toml"
+    for body, field in (("[knee_hinge_deg]\nleft = [0, 0, 50, 0]\n", "knee_hinge_deg.left"),
+                        ("[knee_hinge_deg]\nleft = [0, 0, 0]\n", "knee_hinge_deg.left"),
+                        ("[knee_hinge_deg]\nleft = [0, true, 0, 0]\n", "knee_hinge_deg.left"),
+                        ("[knee_hinge_deg]\nmiddle = [0, 0, 0, 0]\n", "knee_hinge_deg.middle"),
+                        ("[knee_hinge_deg]\nleft = [0, 1, 0, 0]\n[knee_frontal_offset_deg]\nleft = 2.0\n",
+                         "knee_frontal_offset_deg.left, knee_hinge_deg.left")):
+        bad.write_text('height_m = 1.75\nsex = "male"\n' + body)
+        assert run_cli("calibrate", "--subject", str(bad), "-o", str(tmp_path / "a.urdf")) == 2, body
+        assert field in capsys.readouterr().err, body
+    assert not (tmp_path / "a.urdf").exists()
 
 
 def test_knee_frontal_offset_refusals(tmp_path, capsys):

@@ -304,23 +304,92 @@ def test_trial_without_quaternions_uses_vqf(asymmetric_model):
         assert vqf[joint] < true[joint] + 4.0, (joint, vqf[joint], true[joint])
 
 
-def test_knee_frontal_offset_removes_the_constant_knee_error_on_the_real_walk():
-    """The bundled Vicon walk with ideal sensors and exact distances: the model with the knee frontal offsets
-    measured from its reference (the bundled subject.urdf) against the same model without them (the golden
-    test's copy). Measured (smoothed): knee flexion 9.4 -> 4.1 deg plain, 5.4 -> 4.1 deg bias-removed."""
+def _with_knee(model, tmp_path, name, **knee):
+    """The bundled walk's subject (lengths and sensor frames kept) with other knees, as a URDF loaded back."""
+    from ckf_pin import SubjectModel
+    from ckf_pin.calibration import SubjectDimensions, write_subject_urdf
+
+    sides = ("left", "right")
+    dims = SubjectDimensions(pelvis_width_m=model.pelvis_width_m, thigh_m={s: model.thigh_length_m(s) for s in sides},
+                             shank_m={s: model.shank_length_m(s) for s in sides},
+                             sensor_position_m={s: model.sensor_placement(s)[1] for s in ("pelvis", *[
+                                 f"{x}_shank" for x in sides])}, **knee)
+    return SubjectModel.from_urdf(write_subject_urdf(dims, tmp_path / f"{name}.urdf"))
+
+
+def test_knee_models_on_the_real_walk(tmp_path):
+    """The bundled Vicon walk, simulated sensors, smoothed, with three knees of the same subject: a plain
+    hinge (the golden test's copy), the frontal offset measured from the reference, and the fitted hinge
+    (the bundled subject.urdf). Ideal sensors and exact distances: both calibrated knees remove the plain
+    hinge's constant knee error (measured knee plain RMSE 9.4 -> 4.1 / 5.5 deg). Realistic sensors, 0.02 m
+    ranging: the fitted hinge is the better model (measured knee / hip bias-removed, seeds 0-1: frontal
+    offset 2.0 / 2.6, fitted hinge 1.2 / 1.3 deg)."""
     from pathlib import Path
 
     from ckf_pin import SubjectModel
+    from ckf_pin.calibration import knee_frontal_offsets_deg
     from ckf_pin.trial import read_trial
 
+    realistic = {"imu_noise": "bmi160", "orientation_error_deg": 1.0, "sensor_offsets": True,
+                 "gyro_bias_dps": 0.5}  # the hard suite's realistic sensors (benchmarks/hard_validation.py)
+
     base = read_trial(example_path("treadmill_walk"))
-    aligned = SubjectModel.from_urdf(base.model_path)
-    hinge = SubjectModel.from_urdf(Path(__file__).parent / "golden" / "treadmill_walk_hinge.urdf")
-    scores = {}
-    for name, model in (("hinge", hinge), ("aligned", aligned)):
+    fitted = SubjectModel.from_urdf(base.model_path)
+    offsets = knee_frontal_offsets_deg(base.reference.points_world, base.reference.rotations_world)
+    models = {"hinge": SubjectModel.from_urdf(Path(__file__).parent / "golden" / "treadmill_walk_hinge.urdf"),
+              "offset": _with_knee(fitted, tmp_path, "offset", knee_frontal_offset_deg=offsets),
+              "fitted": fitted}
+    ideal, good = {}, {}
+    for name, model in models.items():
         sim = simulate_trial(base.time_s, base.sampling_rate_hz, base.reference, model,
                              SimulationSettings(sigma_dist_m=0.0, imu_noise="none"))
-        rows = evaluate(Estimator(EstimatorSettings()).estimate(sim, model).pose, base.reference)["angles"]
-        scores[name] = next(r for r in rows if r["joint"] == "knee_flexion" and r["side"] == "mean")
-    assert scores["aligned"]["rmse_deg"] < scores["hinge"]["rmse_deg"] - 3.0, scores
-    assert scores["aligned"]["rmse_bias_removed_deg"] < scores["hinge"]["rmse_bias_removed_deg"] - 0.8, scores
+        ideal[name] = flexion_rmse(Estimator(EstimatorSettings()).estimate(sim, model), base)
+        runs = []
+        for seed in (0, 1):
+            sim = simulate_trial(base.time_s, base.sampling_rate_hz, base.reference, model,
+                                 SimulationSettings(sigma_dist_m=0.02, seed=seed, **realistic))
+            runs.append(flexion_br(Estimator(EstimatorSettings()).estimate(sim, model), sim))
+        good[name] = {j: float(np.mean([r[j] for r in runs])) for j in ("knee_flexion", "hip_flexion")}
+    assert ideal["offset"] < ideal["hinge"] - 3.0 and ideal["fitted"] < ideal["hinge"] - 3.0, ideal
+    for joint in ("knee_flexion", "hip_flexion"):
+        assert good["fitted"][joint] < good["offset"][joint] - 0.3, good
+
+
+def flexion_rmse(result, trial):
+    rows = evaluate(result.pose, trial.reference)["angles"]
+    return next(r["rmse_deg"] for r in rows if r["joint"] == "knee_flexion" and r["side"] == "mean")
+
+
+def test_a_walk_with_exactly_the_fitted_knee_hinge_is_estimated_within_half_a_degree(example_trial, example_model):
+    """The bundled walk with rigid legs and each knee made exactly the URDF's fitted hinge (the reference's
+    thigh kept, its shank put at the nearest hinge angle): with ideal sensors and exact distances the
+    smoothed knee and hip flexion are within 0.5 deg (measured 0.27), through Pinocchio's general knee
+    axis, the constraint solver and the thigh rebuilt from that axis. The recorded knees, which depart
+    from any hinge, give about 5 deg (docs/results/hard.txt)."""
+    from ckf_pin.calibration import fit_knee_hinges
+    from ckf_pin.calibration.knee_alignment import hinge_flexion, hinge_rotations
+    from ckf_pin.conventions import SEGMENTS, SIDES, rot_y
+    from ckf_pin.rigidity import rigid_chain
+
+    model = example_model
+    assert model.has_knee_frontal_offsets
+    ref = example_trial.reference
+    rotations = ref.rotations_world.copy()
+    fits = fit_knee_hinges(ref.points_world, ref.rotations_world)
+    for side in SIDES:
+        # the URDF carries the fit (rounded to 0.01 deg)
+        assert np.allclose(model.knee_axis_thigh(side), hinge_rotations(fits[side].hinge_deg)[0] @ (0, 1, 0),
+                           atol=1e-3)
+        thigh, shank = SEGMENTS.index(f"{side}_thigh"), SEGMENTS.index(f"{side}_shank")
+        theta, _ = hinge_flexion(np.swapaxes(rotations[:, thigh], -1, -2) @ rotations[:, shank],
+                                 fits[side].hinge_deg)
+        before, after = hinge_rotations(fits[side].hinge_deg)
+        rotations[:, shank] = rotations[:, thigh] @ before @ rot_y(theta) @ after
+    points = rigid_chain(ref.points_world, rotations, {s: model.thigh_length_m(s) for s in SIDES},
+                         {s: model.shank_length_m(s) for s in SIDES})
+    exact = replace(ref, points_world=points, rotations_world=rotations)
+    trial = simulate_trial(example_trial.time_s, example_trial.sampling_rate_hz, exact, model,
+                           SimulationSettings(sigma_dist_m=0.0, imu_noise="none", seed=0), name="exact-hinge")
+    result = Estimator(EstimatorSettings()).estimate(trial, model)
+    rows = {r["joint"]: r for r in evaluate(result.pose, trial.reference)["angles"] if r["side"] == "mean"}
+    assert rows["knee_flexion"]["rmse_deg"] < 0.5 and rows["hip_flexion"]["rmse_deg"] < 0.5, rows

@@ -299,3 +299,18 @@ def test_constraint_rows_are_the_jacobians_of_the_constraints(asymmetric_model):
     np.testing.assert_allclose(r[[0, 3]], [m.thigh_length_m("left") - v[0], m.thigh_length_m("right") - v[3]],
                                atol=1e-12)
     np.testing.assert_allclose(r[[2, 5]], [0.1 - v[2], 0.1 - v[5]], atol=1e-12)
+
+
+def test_thigh_rotations_rebuild_a_thigh_with_a_tilted_knee_axis():
+    """The thigh frame from its line and a knee axis that is not the thigh's y (a fitted hinge): exact."""
+    from scipy.spatial.transform import Rotation
+
+    from ckf_pin.estimator import thigh_rotations
+
+    r_thigh = Rotation.random(50, random_state=3).as_matrix()
+    axis_thigh = Rotation.from_euler("zx", [12.0, -17.0], degrees=True).as_matrix() @ np.array([0.0, 1.0, 0.0])
+    knee_to_hip = 0.41 * r_thigh[:, :, 2]
+    axis_world = r_thigh @ axis_thigh
+    np.testing.assert_allclose(thigh_rotations(knee_to_hip, axis_world, axis_thigh), r_thigh, atol=1e-12)
+    # with the axis taken as the thigh's y (the plain hinge's rule) the same data give another frame
+    assert np.max(np.abs(thigh_rotations(knee_to_hip, axis_world, np.array([0.0, 1.0, 0.0])) - r_thigh)) > 0.1

@@ -1,5 +1,5 @@
 <?xml version='1.0' encoding='ASCII'?>
-<!-- ckf-pin subject model; pelvis_width_m=0.128575 thigh_m(left,right)=(0.411981,0.41412) shank_m(left,right)=(0.424832,0.436006) stature_m=1.71971 knee_frontal_offset_deg(left,right)=(8.69,-18.3) -->
+<!-- ckf-pin subject model; pelvis_width_m=0.128575 thigh_m(left,right)=(0.411981,0.41412) shank_m(left,right)=(0.424832,0.436006) stature_m=1.71971 knee_hinge_deg.left=(0.64,-15.4,21.49,17.39) knee_hinge_deg.right=(11.19,17.74,-36.04,-26.79) -->
 <robot name="treadmill_walk">
   <link name="pelvis">
     <visual name="pelvis_bar">
@@ -193,8 +193,8 @@
   <joint name="left_knee_flexion" type="revolute">
     <parent link="left_thigh"/>
     <child link="left_shank"/>
-    <origin xyz="0.0 0.0 -0.4119805810389645" rpy="0.15166911199830724 -0.0 0.0"/>
-    <axis xyz="0.0 1.0 0.0"/>
+    <origin xyz="0.0 0.0 -0.4119805810389645" rpy="0.0526160506556466 0.09743762518467394 0.3739438704812725"/>
+    <axis xyz="0.36633883264319195 0.8879515422489838 -0.2780969584790073"/>
     <limit effort="300.0" velocity="20.0" lower="0.0" upper="2.792526803190927"/>
   </joint>
   <joint name="left_knee_fixed" type="fixed">
@@ -210,7 +210,7 @@
   <joint name="left_shank_imu_fixed" type="fixed">
     <parent link="left_shank"/>
     <child link="left_shank_imu"/>
-    <origin xyz="0.04 0.0 -0.33986590014899964" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.04 0.0 -0.339865900149" rpy="0.0 -0.0 0.0"/>
   </joint>
   <joint name="right_hip_flexion" type="revolute">
     <parent link="pelvis"/>
@@ -241,8 +241,8 @@
   <joint name="right_knee_flexion" type="revolute">
     <parent link="right_thigh"/>
     <child link="right_shank"/>
-    <origin xyz="0.0 0.0 -0.41412049819359836" rpy="-0.3193952531149623 -0.0 0.0"/>
-    <axis xyz="0.0 1.0 0.0"/>
+    <origin xyz="0.0 0.0 -0.41412049819359836" rpy="-0.21444116653263237 0.18024344694634553 -0.4107176982288705"/>
+    <axis xyz="-0.5883499094171551 0.721814266829079 0.36445651083610026"/>
     <limit effort="300.0" velocity="20.0" lower="0.0" upper="2.792526803190927"/>
   </joint>
   <joint name="right_knee_fixed" type="fixed">
@@ -258,7 +258,7 @@
   <joint name="right_shank_imu_fixed" type="fixed">
     <parent link="right_shank"/>
     <child link="right_shank_imu"/>
-    <origin xyz="0.04 0.0 -0.3488047137791595" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.04 0.0 -0.348804713779" rpy="0.0 -0.0 0.0"/>
   </joint>
   <material name="bone">
     <color rgba="0.9 0.87 0.8 1.0"/>
