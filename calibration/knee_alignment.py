@@ -116,7 +116,7 @@ def hinge_rotations(hinge_deg) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _hinge_residual(thigh_to_shank: np.ndarray, before: np.ndarray, after: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame, the angle (rad) between ``thigh_to_shank`` and ``before Ry(theta) after`` at the best theta, and theta."""
+    """Per frame, the angle (rad) between ``thigh_to_shank`` and ``before Ry(theta) after`` at the best theta; theta."""
     m = before.T @ thigh_to_shank @ after.T
     theta = np.arctan2(m[:, 0, 2] - m[:, 2, 0], m[:, 0, 0] + m[:, 2, 2])
     c, s = np.cos(theta), np.sin(theta)
@@ -196,7 +196,7 @@ def fit_knee_hinges(points_world: np.ndarray, rotations_world: np.ndarray,
         rel = np.swapaxes(r_t[ok], -1, -2) @ r_s[ok]
         scale = 1.0 / np.sqrt(len(rel))
 
-        def residual(p: np.ndarray, rel: np.ndarray = rel) -> np.ndarray:
+        def residual(p: np.ndarray, rel: np.ndarray = rel, scale: float = scale) -> np.ndarray:
             before, after = hinge_rotations(np.degrees(p))
             return np.concatenate([scale * _hinge_residual(rel, before, after)[0], HINGE_RIDGE * p])
 

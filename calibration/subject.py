@@ -81,7 +81,7 @@ class SubjectDimensions:
     knee_hinge_deg: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
 
     def knee_hinge_of(self, side: str) -> tuple[float, float, float, float]:
-        """The side's knee hinge ``(thigh_z, thigh_x, shank_z, shank_x)``, deg (a frontal offset is ``(0, offset, 0, 0)``)."""
+        """The knee hinge ``(thigh_z, thigh_x, shank_z, shank_x)`` of a side, deg (a frontal offset: thigh_x)."""
         if side in self.knee_hinge_deg:
             return tuple(float(v) for v in self.knee_hinge_deg[side])  # type: ignore[return-value]
         return (0.0, float(self.knee_frontal_offset_deg.get(side, 0.0)), 0.0, 0.0)

@@ -7,8 +7,9 @@ along the segment; the pelvis frame's origin is mid-pelvis):
   per side: ``<side>_hip_flexion`` -> ``<side>_hip_adduction`` ->
   ``<side>_hip_internal_rotation`` (revolute, Y-X-Z order) -> ``<side>_thigh``
   -> ``<side>_knee_flexion`` (revolute, 0..160 deg; about the shank y axis, or the fitted
-  hinge of :attr:`SubjectDimensions.knee_hinge_deg`) -> ``<side>_shank``; fixed frames ``<side>_hip``, ``<side>_knee``, ``<side>_ankle``
-  at the joint centres and ``pelvis_imu``, ``<side>_shank_imu`` at the sensors.
+  hinge of :attr:`SubjectDimensions.knee_hinge_deg`) -> ``<side>_shank``;
+  fixed frames ``<side>_hip``, ``<side>_knee``, ``<side>_ankle`` at the joint centres and
+  ``pelvis_imu``, ``<side>_shank_imu`` at the sensors.
 
 Three revolute joints are used for each hip instead of a spherical joint so
 that the joint values *are* the clinical hip angles (flexion, adduction,
@@ -27,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 import yourdfpy
-
 
 from .knee_alignment import hinge_rotations
 from .subject import SubjectDimensions

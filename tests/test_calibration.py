@@ -149,9 +149,9 @@ def test_knee_frontal_offset_is_measured_from_a_reference_and_reaches_the_urdf(t
 def _hinge_motion(hinge_deg, n=400, seed=0):
     """Random thigh orientations and a knee ``before Ry(theta) after`` flexing 0-70 deg."""
     import numpy as np
+    from ckf_pin.calibration.knee_alignment import hinge_rotations
     from scipy.spatial.transform import Rotation
 
-    from ckf_pin.calibration.knee_alignment import hinge_rotations
     from ckf_pin.conventions import rot_y
 
     before, after = hinge_rotations(hinge_deg)
@@ -163,7 +163,7 @@ def _hinge_motion(hinge_deg, n=400, seed=0):
         rotations[:, 1 if side == "left" else 3] = r_thigh
         rotations[:, 2 if side == "left" else 4] = r_shank
     points = np.zeros((n, 7, 3))
-    for k, (hip, knee) in enumerate(((1, 2), (4, 5))):
+    for hip, knee in ((1, 2), (4, 5)):
         points[:, knee] = points[:, hip] - 0.4 * r_thigh[:, :, 2]
     return points, rotations, theta
 
@@ -174,9 +174,9 @@ def test_knee_hinge_fit_recovers_the_hinge_and_the_urdf_reproduces_it(hinge, tmp
     """A knee built as ``Rz Rx Ry(theta) Rz Rx`` is fitted back within 0.3 deg (the ridge's pull), the URDF
     written with it poses the shank by that rotation at every angle, and its knee angle is theta."""
     import numpy as np
-
     from ckf_pin.calibration import dimensions_from_inputs, fit_knee_hinges, write_subject_urdf
     from ckf_pin.calibration.knee_alignment import hinge_rotations
+
     from ckf_pin.conventions import rot_y
 
     points, rotations, theta = _hinge_motion(hinge)
@@ -206,9 +206,9 @@ def test_knee_hinge_fit_of_the_treadmill_walk(tmp_path, capsys):
     """On the Vicon walk the fitted hinge leaves 2-4 deg of misfit against 13-17 deg for the frontal offset
     alone, both halves of the recording agree within 2 deg, and ``--knee-alignment-from`` writes it."""
     import numpy as np
-
     from ckf_pin.calibration import fit_knee_hinges
     from ckf_pin.examples import example_path
+
     from ckf_pin.trial import read_trial
 
     ref = read_trial(example_path("treadmill_walk")).reference

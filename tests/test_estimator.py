@@ -306,8 +306,9 @@ def test_trial_without_quaternions_uses_vqf(asymmetric_model):
 
 def _with_knee(model, tmp_path, name, **knee):
     """The bundled walk's subject (lengths and sensor frames kept) with other knees, as a URDF loaded back."""
-    from ckf_pin import SubjectModel
     from ckf_pin.calibration import SubjectDimensions, write_subject_urdf
+
+    from ckf_pin import SubjectModel
 
     sides = ("left", "right")
     dims = SubjectDimensions(pelvis_width_m=model.pelvis_width_m, thigh_m={s: model.thigh_length_m(s) for s in sides},
@@ -326,8 +327,9 @@ def test_knee_models_on_the_real_walk(tmp_path):
     offset 2.0 / 2.6, fitted hinge 1.2 / 1.3 deg)."""
     from pathlib import Path
 
-    from ckf_pin import SubjectModel
     from ckf_pin.calibration import knee_frontal_offsets_deg
+
+    from ckf_pin import SubjectModel
     from ckf_pin.trial import read_trial
 
     realistic = {"imu_noise": "bmi160", "orientation_error_deg": 1.0, "sensor_offsets": True,
@@ -368,6 +370,7 @@ def test_a_walk_with_exactly_the_fitted_knee_hinge_is_estimated_within_half_a_de
     from any hinge, give about 5 deg (docs/results/hard.txt)."""
     from ckf_pin.calibration import fit_knee_hinges
     from ckf_pin.calibration.knee_alignment import hinge_flexion, hinge_rotations
+
     from ckf_pin.conventions import SEGMENTS, SIDES, rot_y
     from ckf_pin.rigidity import rigid_chain
 
