@@ -494,28 +494,35 @@ def _best_hinge_flexion_error(rel: np.ndarray, before: np.ndarray, after: np.nda
 
 
 def hinge_check() -> list[str]:
-    """The real treadmill walk's knee against two hinge forms, each at its best angle per frame (a bound)."""
+    """The real treadmill walk's knee against three hinge forms, each at its best angle per frame (a bound)."""
+    from ckf_pin.calibration import fit_knee_hinges, knee_frontal_offsets_deg
+    from ckf_pin.calibration.knee_alignment import hinge_rotations
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
-    from ckf_pin import SubjectModel
     from ckf_pin.conventions import SEGMENTS, knee_angles
     from ckf_pin.trial import read_trial
 
     base = read_trial(_real_sources()["treadmill"], require_sensors=False)
-    model = SubjectModel.from_urdf(base.model_path)
+    ref = base.reference
+    offsets = knee_frontal_offsets_deg(ref.points_world, ref.rotations_world)
+    fits = fit_knee_hinges(ref.points_world, ref.rotations_world)
     lines = ["\nHinge check (the real treadmill walk; each frame's best hinge angle with the reference's thigh known, "
              "then its knee flexion against the reference's, RMSE deg; a bound on what a hinge form can match):"]
     for side in ("left", "right"):
-        r_t = base.reference.rotations_world[:, SEGMENTS.index(f"{side}_thigh")]
-        r_s = base.reference.rotations_world[:, SEGMENTS.index(f"{side}_shank")]
+        r_t = ref.rotations_world[:, SEGMENTS.index(f"{side}_thigh")]
+        r_s = ref.rotations_world[:, SEGMENTS.index(f"{side}_shank")]
         ok = np.isfinite(r_t).all(axis=(1, 2)) & np.isfinite(r_s).all(axis=(1, 2))
         r_t, r_s = r_t[ok], r_s[ok]
         rel = np.swapaxes(r_t, -1, -2) @ r_s
         flexion = np.degrees(knee_angles(r_t, r_s, side)[:, 0])
-        roll = np.radians(model.knee_frontal_offsets_deg[side])
-        before = np.broadcast_to(Rotation.from_euler("x", roll).as_matrix(), rel.shape)
-        e_model = _best_hinge_flexion_error(rel, before, np.broadcast_to(np.eye(3), rel.shape), r_s, flexion, side)
+        eye = np.broadcast_to(np.eye(3), rel.shape)
+
+        def error(before: np.ndarray, after: np.ndarray, rel: np.ndarray = rel, r_s: np.ndarray = r_s,
+                  flexion: np.ndarray = flexion, side: str = side) -> float:
+            e = _best_hinge_flexion_error(rel, np.broadcast_to(before, rel.shape), np.broadcast_to(after, rel.shape),
+                                          r_s, flexion, side)
+            return float(np.sqrt(np.mean(e ** 2)))
 
         def residual(rotvec: np.ndarray, rel: np.ndarray = rel) -> np.ndarray:
             after = Rotation.from_rotvec(rotvec).as_matrix()
@@ -523,14 +530,14 @@ def hinge_check() -> list[str]:
             theta = np.arctan2(m[:, 0, 2], m[:, 0, 0])
             return (Rotation.from_euler("y", theta[:, None]).inv() * Rotation.from_matrix(m)).magnitude()
 
-        start = Rotation.from_matrix(rel[np.argmin(np.abs(flexion))]).as_rotvec()  # the straightest frame's
-        after = Rotation.from_rotvec(least_squares(residual, start).x).as_matrix()
+        start = Rotation.from_rotvec(Rotation.from_matrix(rel[np.argmin(np.abs(flexion))]).as_rotvec())
+        after = Rotation.from_rotvec(least_squares(residual, start.as_rotvec()).x).as_matrix()
         fitted_deg = np.degrees(np.linalg.norm(Rotation.from_matrix(after).as_rotvec()))
-        e_after = _best_hinge_flexion_error(rel, np.broadcast_to(np.eye(3), rel.shape),
-                                            np.broadcast_to(after, rel.shape), r_s, flexion, side)
-        lines.append(f"  {side:5s}  the model's form (frontal roll {np.degrees(roll):.1f} deg before the hinge, axis "
-                     f"fixed in the shank): {np.sqrt(np.mean(e_model ** 2)):.2f};  a constant rotation after the hinge "
-                     f"(axis fixed in the thigh, fitted: {fitted_deg:.1f} deg): {np.sqrt(np.mean(e_after ** 2)):.2f}")
+        lines.append(f"  {side:5s}  frontal offset ({offsets[side]:.1f} deg before the hinge, axis fixed in shank): "
+                     f"{error(Rotation.from_euler('x', np.radians(offsets[side])).as_matrix(), eye[0]):.2f};  a "
+                     f"rotation after the hinge only (axis fixed in the thigh, {fitted_deg:.1f} deg): "
+                     f"{error(eye[0], after):.2f};  the fitted hinge (the model import-c3d writes: rotations before "
+                     f"and after): {error(*hinge_rotations(fits[side].hinge_deg)):.2f}")
     return lines
 
 

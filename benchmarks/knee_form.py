@@ -1,18 +1,13 @@
-"""Probe (not a default): the real treadmill walk with the knee as a hinge of another form.
+"""The real treadmill walk with three forms of the knee hinge: what the fitted hinge buys.
 
-The subject model's knee is a hinge whose axis is fixed in the shank, after a calibrated frontal
-roll (``R_thigh^T R_shank = Rx(roll) Ry(theta)``). Plug-in-Gait's knee frames fit better a hinge
-whose axis is fixed in the thigh, with a constant rotation of the shank after it
-(``Ry(theta) Rz(gamma) Rx(alpha)``; see the hinge table of ``benchmarks/hard_validation.py``).
-This script fits ``gamma, alpha`` per side on the walk's reference, writes that form into a copy
-of the bundled subject URDF (knee origin ``rpy`` = the constant rotation, knee ``axis`` = its
-transpose applied to y, which is the same hinge), and runs the estimator on simulated sensors of
-the walk with both models: ideal sensors at sigma_dist 0, realistic sensors at 0.02 and 0.1 m
-(seeds 0-2), on the recorded reference and on the same motion with rigid legs.
-
-The right knee's fitted axis is 24 deg from the shank's y axis, beyond the 20 deg that
-``SubjectModel`` accepts; the probe raises that check to 30 deg for its own run. One recording
-decides nothing about a default: this measures what the form would give, for a later change.
+``import-c3d`` now fits each knee as a hinge whose axis is fixed in both segments
+(``Rz Rx Ry(theta) Rz Rx``, :func:`ckf_pin.calibration.fit_knee_hinges`; the bundled subject URDF
+carries it). This script compares it, on the same subject, with the two special cases measured
+before: the frontal offset (``Rx(offset) Ry(theta)``, the axis fixed in the shank; the former
+form) and a constant rotation after the hinge only (``Ry(theta) Rz Rx``, the axis fixed in the
+thigh as Plug-in-Gait's knee flexion is), each written into a copy of the URDF. The estimator runs
+on simulated sensors of the walk with each model: ideal sensors at sigma_dist 0, realistic sensors
+at 0.02 and 0.1 m (seeds 0-2), on the recorded reference and on the same motion with rigid legs.
 
     python benchmarks/knee_form.py -o docs/results/knee_form.txt
 """
@@ -48,27 +43,20 @@ def fit_after_hinge(rel: np.ndarray) -> tuple[np.ndarray, float]:
     return sol.x, float(np.degrees(np.sqrt(np.mean(misfit(sol.x) ** 2))))
 
 
-def write_after_hinge_model(urdf_text: str, rel: dict[str, np.ndarray], path: Path) -> list[str]:
-    """The URDF with each knee as ``Ry(theta) C`` (fitted); returns lines describing the fit."""
+def write_knee_model(urdf_text: str, knees: dict[str, tuple[np.ndarray, np.ndarray]], path: Path) -> None:
+    """The URDF with each knee joint's origin rotation (matrix) and axis replaced."""
     from scipy.spatial.transform import Rotation
 
-    lines = []
-    for side in SIDES:
-        params, rms = fit_after_hinge(rel[side])
-        c = Rotation.from_euler("zx", params).as_matrix()
-        axis = c.T @ np.array([0.0, 1.0, 0.0])
-        rpy = Rotation.from_matrix(c).as_euler("xyz")  # URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll)
+    for side, (origin, axis) in knees.items():
+        rpy = Rotation.from_matrix(origin).as_euler("xyz")  # URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll)
         pattern = re.compile(rf'(<joint name="{side}_knee_flexion".*?<origin xyz="[^"]*" rpy=")[^"]*'
                              rf'("/>\s*<axis xyz=")[^"]*(")', re.S)
         urdf_text, count = pattern.subn(lambda m, rpy=rpy, axis=axis: m.group(1) + " ".join(map(repr, rpy.tolist()))
-                                        + m.group(2) + " ".join(map(repr, axis.tolist())) + m.group(3), urdf_text)
+                                        + m.group(2) + " ".join(map(repr, np.asarray(axis).tolist())) + m.group(3),
+                                        urdf_text)
         if count != 1:
             raise RuntimeError(f"{side}_knee_flexion not found in the URDF")
-        lines.append(f"  {side:5s} gamma {np.degrees(params[0]):6.2f} deg, alpha {np.degrees(params[1]):6.2f} deg; "
-                     f"misfit {rms:.2f} deg RMS; axis {np.degrees(np.arccos(np.clip(axis[1], -1, 1))):.1f} deg from "
-                     "the shank's y")
     path.write_text(urdf_text)
-    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,10 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", type=Path)
     args = ap.parse_args(argv)
     import hard_validation as hv
+    from ckf_pin.calibration import fit_knee_hinges, format_knee_hinges, knee_frontal_offsets_deg
+    from scipy.spatial.transform import Rotation
 
-    import ckf_pin.model as model_module
     from ckf_pin import SubjectModel
-    from ckf_pin.conventions import SEGMENTS
+    from ckf_pin.conventions import SEGMENTS, rot_x
     from ckf_pin.estimator import Estimator, EstimatorSettings
     from ckf_pin.rigidity import rigid_chain
     from ckf_pin.simulate import SimulationSettings, simulate_trial
@@ -92,17 +81,31 @@ def main(argv: list[str] | None = None) -> int:
         r_t, r_s = rot[:, SEGMENTS.index(f"{side}_thigh")], rot[:, SEGMENTS.index(f"{side}_shank")]
         ok = np.isfinite(r_t).all(axis=(1, 2)) & np.isfinite(r_s).all(axis=(1, 2))
         rel[side] = np.swapaxes(r_t[ok], -1, -2) @ r_s[ok]
-    model_module.MAX_KNEE_AXIS_TILT_RAD = np.deg2rad(30.0)  # this probe only (see the docstring)
+    offsets = knee_frontal_offsets_deg(base.reference.points_world, rot)
+    y = np.array([0.0, 1.0, 0.0])
+    forms = {"frontal offset": {s: (rot_x(np.radians(offsets[s])), y) for s in SIDES}}
     out = ["# python benchmarks/knee_form.py",
-           "Probe, not a default: the real treadmill walk (Plug-in-Gait) with the knee as Ry(theta) C, the axis",
-           "fixed in the thigh (C = Rz(gamma) Rx(alpha) fitted on the walk), against the model's Rx(roll) Ry(theta).",
+           "The real treadmill walk (Plug-in-Gait) with three knee hinges of the same subject: the frontal offset",
+           "Rx(offset) Ry(theta) (axis fixed in the shank), a rotation after the hinge only Ry(theta) Rz Rx (axis",
+           "fixed in the thigh) and the fitted hinge Rz Rx Ry(theta) Rz Rx (the model import-c3d writes).",
            "Smoothed CKF-3IMU+D, defaults; knee and hip flexion bias-removed RMSE and knee plain RMSE, deg, mean of",
-           "legs and seeds. One recording decides nothing about a default.", "Fit:"]
+           "legs and seeds.", "Fits:"]
+    after = {}
+    for side in SIDES:
+        params, rms = fit_after_hinge(rel[side])
+        c = Rotation.from_euler("zx", params).as_matrix()
+        after[side] = (c, c.T @ y)
+        out.append(f"  rotation after only, {side:5s}: z {np.degrees(params[0]):6.2f} deg, "
+                   f"x {np.degrees(params[1]):6.2f} deg; misfit {rms:.2f} deg RMS")
+    forms["rotation after only"] = after
+    out += ["  " + line for line in format_knee_hinges(fit_knee_hinges(base.reference.points_world, rot)).splitlines()]
+    models = {}
     with tempfile.TemporaryDirectory() as tmp:
-        urdf = Path(tmp) / "subject_after_hinge.urdf"
-        out += write_after_hinge_model(Path(base.model_path).read_text(), rel, urdf)
-        models = {"roll before (model)": SubjectModel.from_urdf(base.model_path),
-                  "rotation after": SubjectModel.from_urdf(urdf)}
+        for name, knees in forms.items():
+            urdf = Path(tmp) / f"{name.replace(' ', '_')}.urdf"
+            write_knee_model(Path(base.model_path).read_text(), knees, urdf)
+            models[name] = SubjectModel.from_urdf(urdf)
+    models["fitted hinge (model)"] = SubjectModel.from_urdf(base.model_path)
     out.append(f"{'reference':10s} {'sensors':10s} {'sigma':>5s}  {'knee form':20s} {'knee br':>7s} {'hip br':>7s} "
                f"{'knee':>7s}")
     for rigid in (False, True):
