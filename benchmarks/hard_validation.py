@@ -203,7 +203,7 @@ def run_case(case: Case, configs: dict[str, dict]) -> list[dict]:
 # --------------------------------------------------------------------------- configurations
 BEFORE = {"mode": "causal", "step_gyro_max_rad_s": None, "step_acc_mean_max_m_s2": None, "gate_reacquire_samples": 0,
           "angular_acceleration": "backward", "distance_model": "knee-angle", "zupt_gate_chi2": 0.0,
-          "step_min_run_samples": 6, "sigma2_acc": 100.0}
+          "step_min_run_samples": 6, "sigma2_acc": 100.0, "step_speed_max_m_s": None}
 """The causal estimator as issue 10 found it (its defaults then)."""
 
 
@@ -213,6 +213,8 @@ def ladder() -> dict[str, dict]:
         "before (causal)": dict(BEFORE),
         "+detector: shank rate < 2 rad/s": {**BEFORE, "step_gyro_max_rad_s": 2.0},
         "+detector: and mean |u| < 2 m/s2": {**BEFORE, "step_gyro_max_rad_s": 2.0, "step_acc_mean_max_m_s2": 2.0},
+        "+detector: and speed veto 0.2 m/s": {**BEFORE, "step_gyro_max_rad_s": 2.0, "step_acc_mean_max_m_s2": 2.0,
+                                              "step_speed_max_m_s": 0.2},
         "+gate re-acquisition (5 samples)": {**BEFORE, "gate_reacquire_samples": 5},
         "+central-difference lever arm": {**BEFORE, "angular_acceleration": "central"},
         "+range measurement": {**BEFORE, "distance_model": "range"},

@@ -427,7 +427,7 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
         standing_mountings,
         stated_or_model_mountings,
     )
-    from .preprocessing import detect_stationary, lever_arms_segment, segment_motion, step_half_window
+    from .preprocessing import detect_stationary, lever_arms_segment, segment_motion, step_context
 
     if chunk_rows < 1:
         raise InputError("chunked run", "chunk_rows", f"expected a positive number of rows, got {chunk_rows}")
@@ -451,7 +451,7 @@ def run_causal_chunked(trial_dir: str | Path, model, settings, output: str | Pat
     arms_used = arms if settings.use_lever_arm else None
     central = settings.angular_acceleration == "central"
     detection = settings.step_detection()
-    context = step_half_window(rate, detection.window_s) + detection.min_run_samples - 1
+    context = step_context(rate, detection)
     with_distances = settings.algorithm == "ckf-3imu+d"
 
     total = count_rows(files.sensor_files["pelvis"]) if progress else 0

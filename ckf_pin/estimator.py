@@ -64,6 +64,10 @@ DEFAULT_STEP_MIN_RUN_SAMPLES = MIN_RUN_SAMPLES
 """Shortest kept stationary run, samples. 10 removed the suite's last false detections (shuffle) at equal
 suite accuracy (docs/results/hard_selection.txt) but not the kept-aside shuffle's, and cost running with short
 stances a lot elsewhere (evaluate_estimator.py section 6, jog: CKF-3IMU 9 -> 35 deg), so it stays 6."""
+DEFAULT_STEP_SPEED_MAX_M_S = 0.2
+"""m/s: the stationary-foot speed veto, the reference's stationary speed (c3d.STATIONARY_SPEED_M_S). It removed
+the suite's last false detections (shuffle: a slow step, and a glide at 0.52 m/s, both with a smooth |u_ankle|)
+at equal recall (docs/results/hard.txt)."""
 DEFAULT_DISTANCE_NOISE_FLOOR_M2 = 1e-4
 """m² per axis: the smallest noise of the "scaled" distance pseudo-measurement (exact distances get it)."""
 SMOOTHED_SIGMA2_ACC = 100.0
@@ -142,6 +146,10 @@ class EstimatorSettings:
         (rad/s; None: off, and off with ``paper``; a swinging shank turns faster).
     step_acc_mean_max_m_s2 : float or None
         Ours: also require the window's mean |u_ankle| below this (m/s²; None: off).
+    step_speed_max_m_s : float or None
+        Ours: refuse a flag while the ankle velocity integrated from u_ankle since the last quiet
+        stationary sample is faster than this (m/s; None: off, and off with ``paper``; default the
+        reference's own stationary speed, :data:`ckf_pin.c3d.STATIONARY_SPEED_M_S`).
     step_min_run_samples : int or None
         Stationary runs shorter than this many samples are dropped; each estimate of a stream
         waits for it (None: :data:`DEFAULT_STEP_MIN_RUN_SAMPLES`, also with ``paper``).
@@ -170,6 +178,8 @@ class EstimatorSettings:
     step_variance_threshold: float = field(default=1.0, metadata=bounds(0.0, 1e6, min_exclusive=True))
     step_gyro_max_rad_s: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_acc_mean_max_m_s2: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
+    step_speed_max_m_s: float | None = field(default=DEFAULT_STEP_SPEED_MAX_M_S,
+                                             metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_min_run_samples: int | None = field(default=None, metadata=bounds(1, 100000))
 
     def __post_init__(self) -> None:
@@ -242,11 +252,13 @@ class EstimatorSettings:
         """The stationary-foot detector these settings mean."""
         gyro = self.step_gyro_max_rad_s
         acc = self.step_acc_mean_max_m_s2
+        speed = self.step_speed_max_m_s
         return StepDetection(window_s=self.step_window_s, variance_threshold=self.step_variance_threshold,
                              min_run_samples=(self.step_min_run_samples if self.step_min_run_samples is not None
                                               else DEFAULT_STEP_MIN_RUN_SAMPLES),
                              gyro_max_rad_s=math.inf if gyro is None or self.paper else gyro,
-                             acc_mean_max_m_s2=math.inf if acc is None or self.paper else acc)
+                             acc_mean_max_m_s2=math.inf if acc is None or self.paper else acc,
+                             speed_max_m_s=math.inf if speed is None or self.paper else speed)
 
     @property
     def use_lever_arm(self) -> bool:
@@ -678,8 +690,9 @@ class StreamingEstimator:
         geo = pack_geometry(self._model.leg_geometry(rotations["pelvis"], rotations["left_shank"],
                                                      rotations["right_shank"]))[0]
         for leg, shank in enumerate(("left_shank", "right_shank")):
-            self._flags[leg].extend(self._detectors[leg].push(float(np.linalg.norm(u[0, 3 + 3 * leg:6 + 3 * leg])),
-                                                              float(np.linalg.norm(gyr[shank]))))
+            ankle = u[0, 3 + 3 * leg:6 + 3 * leg]
+            self._flags[leg].extend(self._detectors[leg].push(float(np.linalg.norm(ankle)),
+                                                              float(np.linalg.norm(gyr[shank])), ankle))
         self._pending.append((self._n_pre, {s: r[0] for s, r in rotations.items()}, u[0], dist, geo))
         self._n_pre += 1
 

@@ -17,6 +17,13 @@ STEP_VARIANCE_THRESHOLD = 1.0
 """(m/s²)²; moving variance of |u_ankle| below this = stationary foot."""
 MIN_RUN_SAMPLES = 6
 """Stationary runs of 5 samples or fewer are dropped."""
+QUIET_ACC_MEAN_M_S2 = 0.5
+"""A stationary sample whose window mean |u_ankle| is below this is at rest for sure: the speed veto's
+integrated ankle velocity restarts from zero there (m/s²; the suite's stationary windows: 0.09 median,
+0.15 at the 90th percentile)."""
+SPEED_HORIZON_S = 1.0
+"""The speed veto integrates at most this long after its last quiet sample (s; about a stride). Beyond it the
+integrated velocity is not trusted (a 1 deg tilt error adds 0.17 m/s per second) and nothing is vetoed."""
 
 
 @dataclass
@@ -130,6 +137,11 @@ class StepDetection(NamedTuple):
         window, rad/s (inf: off, the paper).
     acc_mean_max_m_s2 : float
         Ours: also require the mean |u_ankle| over the window below this, m/s² (inf: off).
+    speed_max_m_s : float
+        Ours: refuse a flag while the ankle velocity integrated from u_ankle since the last quiet
+        stationary sample (:data:`QUIET_ACC_MEAN_M_S2`, within :data:`SPEED_HORIZON_S`) is faster
+        than this, m/s (inf: off). A slow shuffling step or glide keeps |u_ankle| smooth (a low
+        variance) and below the mean test, but the velocity it builds up shows that the foot moves.
     """
 
     window_s: float = STEP_WINDOW_S
@@ -137,6 +149,7 @@ class StepDetection(NamedTuple):
     min_run_samples: int = MIN_RUN_SAMPLES
     gyro_max_rad_s: float = math.inf
     acc_mean_max_m_s2: float = math.inf
+    speed_max_m_s: float = math.inf
 
 
 PAPER_STEP_DETECTION = StepDetection()
@@ -146,6 +159,49 @@ PAPER_STEP_DETECTION = StepDetection()
 def step_half_window(rate_hz: float, window_s: float = STEP_WINDOW_S) -> int:
     """Half width (samples) of the centred step-detection window of spec 2.3."""
     return max(1, int(round(window_s * rate_hz / 2)))
+
+
+def speed_horizon_samples(rate_hz: float) -> int:
+    """:data:`SPEED_HORIZON_S` in samples."""
+    return max(1, int(round(SPEED_HORIZON_S * rate_hz)))
+
+
+def step_context(rate_hz: float, detection: StepDetection) -> int:
+    """Samples on either side that make a sample's flag the same as in the whole trial."""
+    half = step_half_window(rate_hz, detection.window_s)
+    veto = speed_horizon_samples(rate_hz) + half if detection.speed_max_m_s < math.inf else 0
+    return half + detection.min_run_samples - 1 + veto
+
+
+@njit(cache=True)
+def speed_veto_step(state: np.ndarray, raw: bool, quiet: bool, acc: np.ndarray, dt: float, speed_max: float,
+                    horizon: int) -> bool:
+    """One sample of the speed veto: ``state`` = [vx, vy, vz, samples since the last quiet sample].
+
+    Returns the vetoed flag (the same arithmetic for a whole trial and for a stream).
+    """
+    if raw and quiet:
+        state[0] = state[1] = state[2] = 0.0
+        state[3] = 0.0
+        return True
+    for i in range(3):
+        state[i] += acc[i] * dt
+    state[3] += 1.0
+    if raw and state[3] <= horizon and state[0] ** 2 + state[1] ** 2 + state[2] ** 2 > speed_max ** 2:
+        return False
+    return raw
+
+
+@njit(cache=True)
+def _speed_veto(raw: np.ndarray, acc: np.ndarray, acc_norm: np.ndarray, half: int, dt: float, speed_max: float,
+                horizon: int) -> np.ndarray:
+    n = len(raw)
+    out = raw.copy()
+    state = np.array([0.0, 0.0, 0.0, horizon + 1.0])
+    for k in range(n):
+        quiet = window_mean(acc_norm, max(0, k - half), min(n, k + half + 1)) < QUIET_ACC_MEAN_M_S2
+        out[k] = speed_veto_step(state, raw[k], quiet, acc[k], dt, speed_max, horizon)
+    return out
 
 
 @njit(cache=True)
@@ -204,8 +260,12 @@ def detect_stationary(ankle_free_acc: np.ndarray, rate_hz: float, shank_gyr: np.
     acc_norm = np.ascontiguousarray(np.linalg.norm(ankle_free_acc, axis=1))
     gyr_norm = (np.zeros_like(acc_norm) if shank_gyr is None
                 else np.ascontiguousarray(np.linalg.norm(shank_gyr, axis=1)))
-    raw = _raw_flags(acc_norm, gyr_norm, step_half_window(rate_hz, detection.window_s),
-                     detection.variance_threshold, detection.gyro_max_rad_s, detection.acc_mean_max_m_s2)
+    half = step_half_window(rate_hz, detection.window_s)
+    raw = _raw_flags(acc_norm, gyr_norm, half, detection.variance_threshold, detection.gyro_max_rad_s,
+                     detection.acc_mean_max_m_s2)
+    if detection.speed_max_m_s < math.inf:
+        raw = _speed_veto(raw, np.ascontiguousarray(ankle_free_acc, dtype=np.float64), acc_norm, half,
+                          1.0 / rate_hz, detection.speed_max_m_s, speed_horizon_samples(rate_hz))
     return drop_short_runs(raw, detection.min_run_samples)
 
 
@@ -216,9 +276,9 @@ class StreamingStationaryDetector:
     later, and a run is kept only once it is ``min_run_samples`` long: a
     sample's final flag comes at most ``half + min_run_samples - 1`` samples
     after it (0.17 s at 100 Hz with the default 6-sample run). :meth:`push` takes one sample's ankle
-    free-acceleration magnitude (m/s²) and shank angular-rate magnitude (rad/s)
-    and returns the flags decided by it, in order; :meth:`finish` those of the
-    end (truncated window, as for a whole trial).
+    free-acceleration magnitude (m/s²) and shank angular-rate magnitude (rad/s), and for
+    ``speed_max_m_s`` the free-acceleration vector, and returns the flags decided by it, in order;
+    :meth:`finish` those of the end (truncated window, as for a whole trial).
     """
 
     def __init__(self, rate_hz: float, detection: StepDetection = PAPER_STEP_DETECTION) -> None:
@@ -227,6 +287,10 @@ class StreamingStationaryDetector:
         self.min_run = detection.min_run_samples
         self._acc = np.empty(0)
         self._gyr = np.empty(0)
+        self._vec = np.empty((0, 3))
+        self._dt = 1.0 / rate_hz
+        self._horizon = speed_horizon_samples(rate_hz)
+        self._veto_state = np.array([0.0, 0.0, 0.0, self._horizon + 1.0])
         self._offset = 0  # global index of self._acc[0]
         self._n = 0  # samples pushed
         self._next_raw = 0  # next sample whose raw flag is to be computed
@@ -236,8 +300,13 @@ class StreamingStationaryDetector:
     def _raw(self, k: int) -> bool:
         lo, hi = max(0, k - self.half), min(self._n, k + self.half + 1)
         d = self.detection
-        return bool(raw_stationary(self._acc, self._gyr, lo - self._offset, hi - self._offset, d.variance_threshold,
-                                   d.gyro_max_rad_s, d.acc_mean_max_m_s2))
+        raw = bool(raw_stationary(self._acc, self._gyr, lo - self._offset, hi - self._offset, d.variance_threshold,
+                                  d.gyro_max_rad_s, d.acc_mean_max_m_s2))
+        if d.speed_max_m_s == math.inf:
+            return raw
+        quiet = window_mean(self._acc, lo - self._offset, hi - self._offset) < QUIET_ACC_MEAN_M_S2
+        return bool(speed_veto_step(self._veto_state, raw, quiet, self._vec[k - self._offset], self._dt,
+                                    d.speed_max_m_s, self._horizon))
 
     def _decide(self, raw: bool, out: list[bool]) -> None:
         if raw:
@@ -258,12 +327,18 @@ class StreamingStationaryDetector:
         if keep_from - self._offset > 4096:
             self._acc = self._acc[keep_from - self._offset:].copy()
             self._gyr = self._gyr[keep_from - self._offset:].copy()
+            self._vec = self._vec[keep_from - self._offset:].copy()
             self._offset = keep_from
 
-    def push(self, ankle_acc_norm: float, shank_gyr_norm: float = 0.0) -> list[bool]:
+    def push(self, ankle_acc_norm: float, shank_gyr_norm: float = 0.0,
+             ankle_acc: np.ndarray | None = None) -> list[bool]:
         """Add one sample; returns the final flags this sample decided (oldest first)."""
+        if ankle_acc is None and self.detection.speed_max_m_s < math.inf:
+            raise ValueError("the speed veto (speed_max_m_s) needs the ankle's free-acceleration vector")
         self._acc = np.append(self._acc, float(ankle_acc_norm))
         self._gyr = np.append(self._gyr, float(shank_gyr_norm))
+        vec = np.zeros(3) if ankle_acc is None else np.asarray(ankle_acc, dtype=np.float64).reshape(3)
+        self._vec = np.concatenate([self._vec, vec[None]])
         self._n += 1
         out: list[bool] = []
         while self._next_raw + self.half < self._n:
