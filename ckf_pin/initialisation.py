@@ -27,7 +27,7 @@ from .conventions import POINTS, SEGMENTS, SENSORS, rot_z
 from .errors import InputError
 from .leg import knee_angle
 from .model import SubjectModel
-from .mounting import KNEE_AXIS, SEGMENT_UP, rotation_about, swing_axis, swing_yaw, tilt_mounting
+from .mounting import SEGMENT_UP, rotation_about, swing_axis, swing_yaw, tilt_mounting
 from .orientation import heading_of
 from .trial import Reference
 
@@ -177,7 +177,8 @@ def standing_mountings(sensor_to_world_standing: dict[str, np.ndarray], model: S
         if stated.get(sensor) is not None:
             continue
         tilt = mountings[sensor]
-        prior_y = tilt @ priors[sensor].T @ KNEE_AXIS
+        knee_axis = model.knee_axis_shank(sensor.removesuffix("_shank"))
+        prior_y = tilt @ priors[sensor].T @ knee_axis
         try:
             axis, quality, _ = swing_axis(shank_gyr_for_yaw[sensor], tilt, SEGMENT_UP, prior_y, sensor,
                                           "standing start")
@@ -191,7 +192,8 @@ def standing_mountings(sensor_to_world_standing: dict[str, np.ndarray], model: S
                 notes.append(f"{sensor}: mounting heading kept from the model (the swing has no clear axis: "
                              f"eigenvalue ratio {ratio:.1f} < {STANDING_SWING_RATIO_MIN:g})")
             continue
-        candidates = [rotation_about(SEGMENT_UP, swing_yaw(sign * axis, SEGMENT_UP)) @ tilt for sign in (1.0, -1.0)]
+        candidates = [rotation_about(SEGMENT_UP, swing_yaw(sign * axis, SEGMENT_UP, knee_axis)) @ tilt
+                      for sign in (1.0, -1.0)]
         if shared_heading:
             mountings[sensor] = min(candidates, key=lambda m: abs(math.remainder(
                 float(heading_of(standing[sensor] @ m.T)) - pelvis_heading, 2.0 * math.pi)))

@@ -35,7 +35,8 @@ SKEWNESS_SIGN_MIN = 0.3
 SEGMENT_UP = np.array([0.0, 0.0, 1.0])
 """Up in segment coordinates of an upright segment (spec: z along the segment, proximal)."""
 KNEE_AXIS = np.array([0.0, 1.0, 0.0])
-"""The knee's flexion axis in shank coordinates (spec: y, to the left)."""
+"""The knee's flexion axis in shank coordinates of a plain hinge (spec: y, to the left); a subject
+model with a fitted hinge gives its own (:meth:`ckf_pin.SubjectModel.knee_axis_shank`)."""
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -146,16 +147,24 @@ def swing_axis(gyr_sensor: np.ndarray, tilt_mount: np.ndarray, up_segment: np.nd
     return axis, {"swing_samples": float(n_swing), "swing_eigenvalue_ratio": ratio, "swing_skewness": skew}, rule
 
 
-def swing_yaw(axis: np.ndarray, up_segment: np.ndarray) -> float:
-    """Rotation about ``up_segment`` (rad) that turns the swing ``axis`` onto the knee's y (projected)."""
-    y_target = KNEE_AXIS - (KNEE_AXIS @ up_segment) * up_segment
+def swing_yaw(axis: np.ndarray, up_segment: np.ndarray, knee_axis: np.ndarray = KNEE_AXIS) -> float:
+    """Rotation about ``up_segment`` (rad) that turns the swing ``axis`` onto the knee axis (projected).
+
+    ``knee_axis`` is the model's knee axis in shank coordinates
+    (:meth:`ckf_pin.SubjectModel.knee_axis_shank`; y for a plain hinge).
+    """
+    knee_axis = np.asarray(knee_axis, dtype=float)
+    y_target = knee_axis - (knee_axis @ up_segment) * up_segment
     y_target = y_target / np.linalg.norm(y_target)
     return float(np.arctan2(np.cross(axis, y_target) @ up_segment, axis @ y_target))
 
 
 def heading_from_swing(gyr_sensor: np.ndarray, tilt_mount: np.ndarray, prior: np.ndarray,
-                       up_segment: np.ndarray, sensor: str, source: str) -> tuple[np.ndarray, float, dict, str]:
-    """A tilt-aligned shank mounting turned about up so that its y is the swing axis.
+                       up_segment: np.ndarray, sensor: str, source: str,
+                       knee_axis: np.ndarray = KNEE_AXIS) -> tuple[np.ndarray, float, dict, str]:
+    """A tilt-aligned shank mounting turned about up so that the model's knee axis is the swing axis.
+
+    ``knee_axis``: the model's knee axis in shank coordinates (y for a plain hinge).
 
     Returns
     -------
@@ -172,7 +181,7 @@ def heading_from_swing(gyr_sensor: np.ndarray, tilt_mount: np.ndarray, prior: np
     InputError
         As :func:`swing_axis` (too little swing).
     """
-    prior_y = tilt_mount @ prior.T @ KNEE_AXIS
+    prior_y = tilt_mount @ prior.T @ np.asarray(knee_axis, dtype=float)
     axis, quality, rule = swing_axis(gyr_sensor, tilt_mount, up_segment, prior_y, sensor, source)
-    yaw = swing_yaw(axis, up_segment)
+    yaw = swing_yaw(axis, up_segment, knee_axis)
     return rotation_about(up_segment, yaw) @ tilt_mount, yaw, quality, rule

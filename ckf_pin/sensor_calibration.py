@@ -253,8 +253,9 @@ def calibrate_mounts(static: Trial, model: SubjectModel, functional: Trial | Non
     for sensor in SHANKS:
         if functional is None:
             continue
-        mounts[sensor], yaw, swing_q, rule = heading_from_swing(functional.sensors[sensor].gyr, mounts[sensor],
-                                                                priors[sensor], ups[sensor], sensor, f_source)
+        mounts[sensor], yaw, swing_q, rule = heading_from_swing(
+            functional.sensors[sensor].gyr, mounts[sensor], priors[sensor], ups[sensor], sensor, f_source,
+            model.knee_axis_shank(sensor.removesuffix("_shank")))
         quality[sensor].update(swing_q)
         quality[sensor]["yaw_change_deg"] = float(np.rad2deg(yaw))
         methods[sensor]["yaw_method"] = f"swing axis (sign: {rule})"

@@ -71,3 +71,35 @@ def example_trial():
 @pytest.fixture(scope="session")
 def example_model(example_trial):
     return SubjectModel.from_urdf(example_trial.model_path)
+
+
+@pytest.fixture(scope="session")
+def exact_hinge_walk(example_trial, example_model):
+    """The bundled Vicon walk with rigid legs and each knee made exactly the model's fitted hinge.
+
+    The reference's thighs are kept, each shank is put at the hinge angle nearest the recorded one
+    (``ckf_pin.calibration.knee_alignment.hinge_flexion``), and the joint centres are rebuilt with the
+    model's lengths (``ckf_pin.rigidity.rigid_chain``): a real motion that the model can match exactly.
+    """
+    from dataclasses import replace
+
+    from ckf_pin.calibration import fit_knee_hinges
+    from ckf_pin.calibration.knee_alignment import hinge_flexion, hinge_rotations
+
+    from ckf_pin.conventions import SEGMENTS, SIDES, rot_y
+    from ckf_pin.rigidity import rigid_chain
+
+    model, ref = example_model, example_trial.reference
+    rotations = ref.rotations_world.copy()
+    fits = fit_knee_hinges(ref.points_world, ref.rotations_world)
+    for side in SIDES:
+        # the bundled URDF carries this fit (rounded to 0.01 deg)
+        before, after = hinge_rotations(fits[side].hinge_deg)
+        assert np.allclose(model.knee_axis_thigh(side), before @ (0, 1, 0), atol=1e-3)
+        thigh, shank = SEGMENTS.index(f"{side}_thigh"), SEGMENTS.index(f"{side}_shank")
+        theta, _ = hinge_flexion(np.swapaxes(rotations[:, thigh], -1, -2) @ rotations[:, shank],
+                                 fits[side].hinge_deg)
+        rotations[:, shank] = rotations[:, thigh] @ before @ rot_y(theta) @ after
+    points = rigid_chain(ref.points_world, rotations, {s: model.thigh_length_m(s) for s in SIDES},
+                         {s: model.shank_length_m(s) for s in SIDES})
+    return replace(example_trial, reference=replace(ref, points_world=points, rotations_world=rotations))

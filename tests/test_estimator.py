@@ -362,37 +362,16 @@ def flexion_rmse(result, trial):
     return next(r["rmse_deg"] for r in rows if r["joint"] == "knee_flexion" and r["side"] == "mean")
 
 
-def test_a_walk_with_exactly_the_fitted_knee_hinge_is_estimated_within_half_a_degree(example_trial, example_model):
-    """The bundled walk with rigid legs and each knee made exactly the URDF's fitted hinge (the reference's
-    thigh kept, its shank put at the nearest hinge angle): with ideal sensors and exact distances the
-    smoothed knee and hip flexion are within 0.5 deg (measured 0.27), through Pinocchio's general knee
-    axis, the constraint solver and the thigh rebuilt from that axis. The recorded knees, which depart
-    from any hinge, give about 5 deg (docs/results/hard.txt)."""
-    from ckf_pin.calibration import fit_knee_hinges
-    from ckf_pin.calibration.knee_alignment import hinge_flexion, hinge_rotations
-
-    from ckf_pin.conventions import SEGMENTS, SIDES, rot_y
-    from ckf_pin.rigidity import rigid_chain
-
-    model = example_model
-    assert model.has_knee_frontal_offsets
-    ref = example_trial.reference
-    rotations = ref.rotations_world.copy()
-    fits = fit_knee_hinges(ref.points_world, ref.rotations_world)
-    for side in SIDES:
-        # the URDF carries the fit (rounded to 0.01 deg)
-        assert np.allclose(model.knee_axis_thigh(side), hinge_rotations(fits[side].hinge_deg)[0] @ (0, 1, 0),
-                           atol=1e-3)
-        thigh, shank = SEGMENTS.index(f"{side}_thigh"), SEGMENTS.index(f"{side}_shank")
-        theta, _ = hinge_flexion(np.swapaxes(rotations[:, thigh], -1, -2) @ rotations[:, shank],
-                                 fits[side].hinge_deg)
-        before, after = hinge_rotations(fits[side].hinge_deg)
-        rotations[:, shank] = rotations[:, thigh] @ before @ rot_y(theta) @ after
-    points = rigid_chain(ref.points_world, rotations, {s: model.thigh_length_m(s) for s in SIDES},
-                         {s: model.shank_length_m(s) for s in SIDES})
-    exact = replace(ref, points_world=points, rotations_world=rotations)
-    trial = simulate_trial(example_trial.time_s, example_trial.sampling_rate_hz, exact, model,
+def test_a_walk_with_exactly_the_fitted_knee_hinge_is_estimated_within_half_a_degree(exact_hinge_walk,
+                                                                                     example_model):
+    """The bundled walk with rigid legs and each knee made exactly the URDF's fitted hinge (conftest): with
+    ideal sensors and exact distances the smoothed knee and hip flexion are within 0.5 deg (measured 0.27),
+    through Pinocchio's general knee axis, the constraint solver and the thigh rebuilt from that axis. The
+    recorded knees, which depart from any hinge, give about 5 deg (docs/results/hard.txt)."""
+    assert example_model.has_knee_frontal_offsets
+    base = exact_hinge_walk
+    trial = simulate_trial(base.time_s, base.sampling_rate_hz, base.reference, example_model,
                            SimulationSettings(sigma_dist_m=0.0, imu_noise="none", seed=0), name="exact-hinge")
-    result = Estimator(EstimatorSettings()).estimate(trial, model)
+    result = Estimator(EstimatorSettings()).estimate(trial, example_model)
     rows = {r["joint"]: r for r in evaluate(result.pose, trial.reference)["angles"] if r["side"] == "mean"}
     assert rows["knee_flexion"]["rmse_deg"] < 0.5 and rows["hip_flexion"]["rmse_deg"] < 0.5, rows

@@ -215,3 +215,28 @@ def test_refusals_exit_2_naming_the_field(subject, walk_reference, tmp_path, cap
                      "--no-progress"]) == 2
         assert field in capsys.readouterr().err
     assert not (tmp_path / "e.csv").exists()
+
+
+def test_shank_heading_from_the_swing_uses_the_models_knee_axis(exact_hinge_walk, example_model):
+    """On a real walk whose knees are exactly the model's fitted hinge (its axis 27 / 44 deg from the shank's
+    y), the walking swing axis is turned onto the model's knee axis: a shank mounting whose heading is 25 deg
+    off comes back within 6 deg (measured 3.1 / 5.3 deg; the rest is the thigh's own swing in the shank's
+    rate). Turning it onto the shank's y, as for a plain hinge, leaves 19 / 34 deg."""
+    from ckf_pin.conventions import quat_wxyz_to_matrix
+    from ckf_pin.mounting import KNEE_AXIS, heading_from_swing, rotation_about
+
+    base = exact_hinge_walk
+    trial = simulate_trial(base.time_s, base.sampling_rate_hz, base.reference, example_model,
+                           SimulationSettings(sigma_dist_m=0.1, misalignment_deg=MISALIGNMENT_DEG, seed=4))
+    up = np.array([0.0, 0.0, 1.0])
+    for shank in ("left_shank", "right_shank"):
+        rec = trial.sensors[shank]
+        truth = base.reference.rotation(shank)[0].T @ quat_wxyz_to_matrix(rec.quat_wxyz)[0]
+        start = rotation_about(up, np.radians(25.0)) @ truth
+        errors = {}
+        for name, axis in (("model", example_model.knee_axis_shank(shank.removesuffix("_shank"))),
+                           ("plain", KNEE_AXIS)):
+            mounting, _, _, rule = heading_from_swing(rec.gyr, start, truth, up, shank, "walk", axis)
+            assert rule == "forward-walking skewness"
+            errors[name] = rotation_angle_deg(truth, mounting)
+        assert errors["model"] < 6.0 and errors["plain"] > 15.0, (shank, errors)
