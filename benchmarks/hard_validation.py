@@ -487,7 +487,7 @@ def _best_hinge_flexion_error(rel: np.ndarray, before: np.ndarray, after: np.nda
     from ckf_pin.conventions import knee_angles
 
     m = np.swapaxes(before, -1, -2) @ rel @ np.swapaxes(after, -1, -2)
-    theta = np.arctan2(m[:, 0, 2], m[:, 0, 0])
+    theta = np.arctan2(m[:, 0, 2] - m[:, 2, 0], m[:, 0, 0] + m[:, 2, 2])  # least squares (knee_alignment)
     c, s = np.cos(theta), np.sin(theta)
     ry = np.zeros((len(theta), 3, 3))
     ry[:, 0, 0], ry[:, 0, 2], ry[:, 1, 1], ry[:, 2, 0], ry[:, 2, 2] = c, s, 1.0, -s, c
@@ -529,11 +529,11 @@ def hinge_check() -> list[str]:
         def residual(rotvec: np.ndarray, rel: np.ndarray = rel) -> np.ndarray:
             after = Rotation.from_rotvec(rotvec).as_matrix()
             m = rel @ after.T
-            theta = np.arctan2(m[:, 0, 2], m[:, 0, 0])
+            theta = np.arctan2(m[:, 0, 2] - m[:, 2, 0], m[:, 0, 0] + m[:, 2, 2])
             return (Rotation.from_euler("y", theta[:, None]).inv() * Rotation.from_matrix(m)).magnitude()
 
-        start = Rotation.from_rotvec(Rotation.from_matrix(rel[np.argmin(np.abs(flexion))]).as_rotvec())
-        after = Rotation.from_rotvec(least_squares(residual, start.as_rotvec()).x).as_matrix()
+        start = Rotation.from_matrix(rel[np.argmin(np.abs(flexion))]).as_rotvec()
+        after = Rotation.from_rotvec(least_squares(residual, start).x).as_matrix()
         fitted_deg = np.degrees(np.linalg.norm(Rotation.from_matrix(after).as_rotvec()))
         lines.append(f"  {side:5s}  frontal offset ({offsets[side]:.1f} deg before the hinge, axis fixed in shank): "
                      f"{error(Rotation.from_euler('x', np.radians(offsets[side])).as_matrix(), eye[0]):.2f};  a "

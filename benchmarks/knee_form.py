@@ -36,7 +36,7 @@ def fit_after_hinge(rel: np.ndarray) -> tuple[np.ndarray, float]:
 
     def misfit(p: np.ndarray) -> np.ndarray:
         m = rel @ Rotation.from_euler("zx", p).as_matrix().T
-        theta = np.arctan2(m[:, 0, 2], m[:, 0, 0])
+        theta = np.arctan2(m[:, 0, 2] - m[:, 2, 0], m[:, 0, 0] + m[:, 2, 2])
         return (Rotation.from_euler("y", theta[:, None]).inv() * Rotation.from_matrix(m)).magnitude()
 
     sol = least_squares(misfit, np.zeros(2))

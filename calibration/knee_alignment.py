@@ -1,25 +1,21 @@
 """The knee's hinge of a subject, measured from an optical reference: a frontal offset, or a full hinge fit.
 
-The model's knee is a hinge about the shank's y axis, so the thigh (hip minus knee) stays in a
-plane of the shank frame at every flexion. With the shank's x-z plane as that plane the thigh
-lies *in* the shank's sagittal plane; a real knee with varus or valgus alignment, or an optical
-model whose thigh and shank frames come from different markers (Plug-in-Gait), holds the thigh
-out of it by an angle that barely changes with flexion (the bundled Vicon treadmill walk: 8.7 deg
-left, -18.4 deg right, 3-5 deg spread). A hinge forced through the sagittal plane then moves the
-knee and ankle to satisfy it, which costs the filter several degrees of knee flexion and leaves a
-constant knee offset. The offset measured here goes into the subject URDF as the roll of the knee
-joint's origin (:attr:`ckf_pin.calibration.SubjectDimensions.knee_frontal_offset_deg`): the
-plane of the hinge then holds the thigh, and Pinocchio's forward kinematics carry it into every
-leg geometry the filter uses.
+A plain hinge about the shank's y keeps the thigh (hip minus knee) in the shank's sagittal plane
+at every flexion. A real knee with varus or valgus alignment, or an optical model whose thigh and
+shank frames come from different markers (Plug-in-Gait), holds the thigh out of it (the bundled
+Vicon treadmill walk: 8.7 deg left, -18.4 deg right, 3-5 deg spread), and turns the shank frame
+against the flexion axis (tibial torsion, marker placement). A hinge forced through the sagittal
+plane then moves the knee and ankle to satisfy it, which costs the filter several degrees of
+knee flexion and leaves a constant knee offset.
 
 :func:`fit_knee_hinges` fits the general hinge (axis fixed in both segments, from the segment
 orientations), which import-c3d and import-mocap write
-(:attr:`ckf_pin.calibration.SubjectDimensions.knee_hinge_deg`); the frontal offset is its special
-case and stays for subject files and models that give only it.
-
-The least-squares offset of a hinge about y: ``asin`` of the mean of the thigh direction's y
-component in the shank frame (for a hinge about y that component is ``sin(offset)`` at every
-flexion).
+(:attr:`ckf_pin.calibration.SubjectDimensions.knee_hinge_deg`, a URDF knee origin rotation and
+axis that Pinocchio's forward kinematics carry into every leg geometry the filter uses). The
+frontal offset (:func:`knee_frontal_offsets_deg`, the roll of the knee joint's origin) is its
+special case and stays for subject files and models that give only it. Its least-squares value
+for a hinge about y is ``asin`` of the mean of the thigh direction's y component in the shank frame
+(for a hinge about y that component is ``sin(offset)`` at every flexion).
 """
 
 from __future__ import annotations
@@ -28,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ckf_pin.conventions import POINTS, SEGMENTS, SIDES, rot_x, rot_z
+from ckf_pin.conventions import POINTS, SEGMENTS, SIDES, rot_x, rot_y, rot_z
 from ckf_pin.errors import InputError
 
 MIN_FRAMES = 10
@@ -109,10 +105,55 @@ class KneeHingeFit:
     flexion_range_deg: float
 
 
+def straightest_flexion_rad(before: np.ndarray, after: np.ndarray) -> float:
+    """The angle of ``before Ry(theta) after`` at which the thigh's line is closest to the shank's (rad).
+
+    The thigh's z in the shank frame is ``after^T Ry(-theta) before^T z``; its cosine with the shank's z
+    is largest where the x-z plane angles of ``before^T z`` and ``after z`` coincide.
+    """
+    u, w = before.T[:, 2], after[:, 2]
+    return float(np.arctan2(u[0], u[2]) - np.arctan2(w[0], w[2]))
+
+
 def hinge_rotations(hinge_deg) -> tuple[np.ndarray, np.ndarray]:
-    """The rotations before and after the hinge of ``(thigh_z, thigh_x, shank_z, shank_x)`` (deg)."""
+    """The rotations before and after the hinge of ``(thigh_z, thigh_x, shank_z, shank_x)`` (deg).
+
+    ``before`` is ``Rz(thigh_z) Rx(thigh_x) Ry(zero)`` with ``zero`` the straightest leg
+    (:func:`straightest_flexion_rad`), so that flexion 0 of ``before Ry(flexion) after`` is, as for a
+    plain hinge, the straightest the hinge allows (the knee's range of motion starts there); a frontal
+    offset alone has zero 0.
+    """
     a = np.radians(np.asarray(hinge_deg, dtype=float))
-    return rot_z(a[0]) @ rot_x(a[1]), rot_z(a[2]) @ rot_x(a[3])
+    before, after = rot_z(a[0]) @ rot_x(a[1]), rot_z(a[2]) @ rot_x(a[3])
+    return before @ rot_y(straightest_flexion_rad(before, after)), after
+
+
+def check_hinge(hinge_deg, source: str, field: str) -> None:
+    """Refuse a knee hinge that no subject model accepts (the checks of a loaded URDF, named here).
+
+    Raises
+    ------
+    InputError
+        An angle beyond :data:`MAX_HINGE_ROTATION_DEG`, a knee axis more than
+        :data:`ckf_pin.checks.MAX_KNEE_AXIS_TILT_RAD` from the shank's y, or a straightest leg whose
+        thigh and shank lines are further apart than the loaded model's check allows
+        (:data:`ckf_pin.checks.MIN_DOWNWARD_COSINE`).
+    """
+    from ckf_pin.checks import MAX_KNEE_AXIS_TILT_RAD, MIN_DOWNWARD_COSINE
+
+    worst = max(abs(float(v)) for v in hinge_deg)
+    if worst > MAX_HINGE_ROTATION_DEG:
+        raise InputError(source, field, f"an angle of {worst:.1f} deg; expected each within "
+                         f"±{MAX_HINGE_ROTATION_DEG:g} deg (are the thigh and shank orientations of the same leg?)")
+    before, after = hinge_rotations(hinge_deg)
+    tilt = float(np.degrees(np.arccos(np.clip((after.T @ [0.0, 1.0, 0.0])[1], -1.0, 1.0))))
+    if tilt > np.degrees(MAX_KNEE_AXIS_TILT_RAD):
+        raise InputError(source, field, f"puts the knee axis {tilt:.0f} deg from the shank's y; expected at most "
+                         f"{np.degrees(MAX_KNEE_AXIS_TILT_RAD):.0f} deg")
+    bend = float(np.degrees(np.arccos(np.clip((before @ after)[2, 2], -1.0, 1.0))))
+    if bend > np.degrees(np.arccos(MIN_DOWNWARD_COSINE)):
+        raise InputError(source, field, f"leaves the straightest leg bent by {bend:.0f} deg between the thigh's and "
+                         f"the shank's lines; expected at most {np.degrees(np.arccos(MIN_DOWNWARD_COSINE)):.0f} deg")
 
 
 def _hinge_residual(thigh_to_shank: np.ndarray, before: np.ndarray, after: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,9 +218,9 @@ def fit_knee_hinges(points_world: np.ndarray, rotations_world: np.ndarray,
     Raises
     ------
     InputError
-        Fewer than :data:`MIN_FRAMES` frames with both orientations on a side, or a fitted
-        rotation beyond :data:`MAX_HINGE_ROTATION_DEG` (the reference's frames are then not a
-        thigh and a shank joined by a knee).
+        Fewer than :data:`MIN_FRAMES` frames with both orientations on a side, or a fitted hinge
+        that :func:`check_hinge` refuses (the reference's frames are then not a thigh and a shank
+        joined by a knee).
     """
     from scipy.optimize import least_squares
 
@@ -202,12 +243,7 @@ def fit_knee_hinges(points_world: np.ndarray, rotations_world: np.ndarray,
 
         p = least_squares(residual, np.zeros(4)).x
         hinge = tuple(float(v) for v in np.degrees(p))
-        worst = max(abs(v) for v in hinge)
-        if worst > MAX_HINGE_ROTATION_DEG:
-            raise InputError(source, f"{side}_thigh, {side}_shank",
-                             f"the fitted knee hinge turns {worst:.0f} deg between the segment frames and the hinge; "
-                             f"at most {MAX_HINGE_ROTATION_DEG:g} deg expected (are the thigh and shank orientations "
-                             "of the same leg?)")
+        check_hinge(hinge, source, f"{side}_thigh, {side}_shank (the fitted knee hinge)")
         err, theta = _hinge_residual(rel, *hinge_rotations(hinge))
         err_offset, _ = _hinge_residual(rel, *hinge_rotations((0.0, offsets[side], 0.0, 0.0)))
         lo, hi = np.percentile(np.degrees(theta), [5, 95])
@@ -219,10 +255,21 @@ def fit_knee_hinges(points_world: np.ndarray, rotations_world: np.ndarray,
     return out
 
 
+def fit_knee_hinge_deg(points_world: np.ndarray, rotations_world: np.ndarray,
+                       source: str = "reference") -> dict[str, tuple[float, float, float, float]]:
+    """The angles of :func:`fit_knee_hinges`, as :attr:`SubjectDimensions.knee_hinge_deg` takes them."""
+    return {side: fit.hinge_deg for side, fit in fit_knee_hinges(points_world, rotations_world, source).items()}
+
+
+def hinge_text(hinge_deg) -> str:
+    """``thigh z/x +a/+b, shank z/x +c/+d deg`` of a hinge."""
+    a, b, c, d = (float(v) for v in hinge_deg)
+    return f"thigh z/x {a:+.1f}/{b:+.1f}, shank z/x {c:+.1f}/{d:+.1f} deg"
+
+
 def format_knee_hinges(fits: dict[str, KneeHingeFit]) -> str:
     """One line per side: the fitted hinge and its misfit against the frontal-offset hinge's."""
     return "\n".join(
-        f"knee hinge {side}: thigh z/x {f.hinge_deg[0]:+.1f}/{f.hinge_deg[1]:+.1f} deg, shank z/x "
-        f"{f.hinge_deg[2]:+.1f}/{f.hinge_deg[3]:+.1f} deg; misfit {f.misfit_deg:.1f} deg RMS (frontal offset alone: "
+        f"knee hinge {side}: {hinge_text(f.hinge_deg)}; misfit {f.misfit_deg:.1f} deg RMS (frontal offset alone: "
         f"{f.frontal_offset_misfit_deg:.1f}) over {f.flexion_range_deg:.0f} deg of flexion"
         for side, f in fits.items())

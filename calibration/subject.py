@@ -12,7 +12,7 @@ from ckf_pin.errors import InputError
 from ckf_pin.tomlfile import as_number, as_string, as_table, as_vector, read_toml, refuse_unknown_keys
 
 from .anthropometry import lengths_from_stature
-from .knee_alignment import MAX_HINGE_ROTATION_DEG
+from .knee_alignment import MAX_HINGE_ROTATION_DEG, check_hinge
 
 SEXES = ("male", "female")
 
@@ -145,9 +145,10 @@ class SubjectDimensions:
             values = list(hinge) if isinstance(hinge, (list, tuple, np.ndarray)) else None
             if (values is None or len(values) != 4
                     or any(isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v)
-                           or abs(v) > MAX_HINGE_ROTATION_DEG for v in values)):
+                           for v in values)):
                 raise InputError(source, name, f"expected 4 finite angles (thigh z, thigh x, shank z, shank x) within "
                                  f"±{MAX_HINGE_ROTATION_DEG:g} deg, got {hinge!r}")
+            check_hinge(values, source, name)
             if self.knee_frontal_offset_deg.get(side, 0.0) != 0.0:
                 raise InputError(source, f"knee_frontal_offset_deg.{side}, {name}",
                                  "a knee has a frontal offset or a hinge fit, not both (the hinge's thigh x is the "
@@ -227,7 +228,7 @@ def dimensions_from_inputs(
         },
         sensor_position_m={k: np.asarray(v, dtype=float) for k, v in (sensor_position_m or {}).items()},
         knee_frontal_offset_deg=dict(knee_frontal_offset_deg or {}),
-        knee_hinge_deg={k: tuple(v) for k, v in (knee_hinge_deg or {}).items()},  # type: ignore[misc]
+        knee_hinge_deg=dict(knee_hinge_deg or {}),
         stature_m=height_m,
         sex=sex,
         name=name,

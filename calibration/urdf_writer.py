@@ -169,6 +169,25 @@ def urdf_string(dims: SubjectDimensions) -> str:
     return head + sep + comment + tail if sep else comment + text
 
 
+def plain_hinge_urdf(path: str | Path) -> str:
+    """The URDF text of ``path`` with both knees made plain hinges about the shank's y.
+
+    The knee joints' origin rotations are removed and their axes set to y; everything else (lengths,
+    sensor frames, visuals) is kept. It is the URDF of :meth:`ckf_pin.SubjectModel.with_hinge_knees`,
+    the model the movement library synthesises with.
+    """
+    urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
+                              build_collision_scene_graph=False, load_collision_meshes=False)
+    for side in ("left", "right"):
+        joint = urdf.robot.joints[[j.name for j in urdf.robot.joints].index(f"{side}_knee_flexion")]
+        joint.origin[:3, :3] = np.eye(3)
+        joint.axis = np.array(KNEE_AXIS, dtype=float)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "subject.urdf"
+        urdf.write_xml_file(out)
+        return out.read_text()
+
+
 def write_subject_urdf(dims: SubjectDimensions, output: str | Path) -> Path:
     """Validate ``dims``, build the URDF, check it loads into Pinocchio, then save it.
 

@@ -420,7 +420,7 @@ def dimensions_from_recording(rec: OpticalRecording, name: str = "subject", sour
     hip-hip distance, thigh = mean hip-knee, shank = mean knee-ankle distance,
     and each knee's hinge (:func:`ckf_pin.calibration.fit_knee_hinges`).
     """
-    from .calibration import SubjectDimensions, fit_knee_hinges
+    from .calibration import SubjectDimensions, fit_knee_hinge_deg
 
     pts = rec.reference.points_world
 
@@ -432,6 +432,5 @@ def dimensions_from_recording(rec: OpticalRecording, name: str = "subject", sour
         thigh_m={s: mean_dist(f"{s}_hip", f"{s}_knee") for s in SIDES},
         shank_m={s: mean_dist(f"{s}_knee", f"{s}_ankle") for s in SIDES},
         stature_m=rec.stature_m, name=name,
-        knee_hinge_deg={side: fit.hinge_deg
-                        for side, fit in fit_knee_hinges(pts, rec.reference.rotations_world, source).items()})
+        knee_hinge_deg=fit_knee_hinge_deg(pts, rec.reference.rotations_world, source))
     return dims.validate(source).with_default_sensors()

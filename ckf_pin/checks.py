@@ -43,6 +43,9 @@ KNEE_LOWER_LIMIT_RAD = (math.radians(-20.0), math.radians(30.0))
 """Accepted range of the knee's lower flexion limit (hyperextension to slight flexion)."""
 KNEE_UPPER_LIMIT_RAD = (math.radians(20.0), math.radians(180.0))
 """Accepted range of the knee's upper flexion limit."""
+MAX_KNEE_AXIS_TILT_RAD = math.radians(60.0)
+"""Largest angle between a model's knee axis and its shank's y (a fitted hinge's axis: 27 / 44 deg on the
+bundled walk's Plug-in-Gait frames; an axis about x or reversed is an error)."""
 MIN_DOWNWARD_COSINE = 0.8
 """At the neutral pose thigh (hip to knee) and shank (knee to ankle) point down: cosine with -z above this."""
 

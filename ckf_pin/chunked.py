@@ -14,8 +14,10 @@ Pre-processing looks a little ahead, so a chunk's last samples wait for the
 next chunk: the lever arm's central difference needs the following gyro
 sample, and a sample's stationary-foot flag needs the centred step-detection
 window (``half`` samples) and, for dropping runs shorter than
-``min_run_samples``, that many more (:class:`ckf_pin.preprocessing.StreamingStationaryDetector`
-has the same latency, sample by sample). IMU gaps (NaN) that reach the end of
+``min_run_samples``, that many more, and with the speed veto its horizon (1 s) and another half
+window before a chunk, so that the veto's integrated velocity starts as in the whole trial
+(:func:`ckf_pin.preprocessing.step_context`; :class:`ckf_pin.preprocessing.StreamingStationaryDetector`
+has the same flags, sample by sample). IMU gaps (NaN) that reach the end of
 a chunk are filled once the next chunk has their following sample.
 
 What a chunk cannot see: the unit checks (gyro in deg/s, accelerometer in g)

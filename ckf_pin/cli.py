@@ -141,7 +141,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     if args.knee_alignment_from:
         from dataclasses import replace
 
-        from .calibration import fit_knee_hinges
+        from .calibration import fit_knee_hinge_deg
         from .errors import InputError
         from .trial import read_trial
 
@@ -149,11 +149,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         if ref_trial.reference is None:
             raise InputError(args.knee_alignment_from, "reference", "no reference.csv; --knee-alignment-from needs "
                              "a trial with an optical reference (import-c3d, import-mocap)")
-        fits = fit_knee_hinges(ref_trial.reference.points_world, ref_trial.reference.rotations_world,
-                               str(args.knee_alignment_from))
-        dims = replace(dims, knee_frontal_offset_deg={},
-                       knee_hinge_deg={side: fit.hinge_deg for side, fit in fits.items()}
-                       ).validate(str(args.knee_alignment_from))
+        hinges = fit_knee_hinge_deg(ref_trial.reference.points_world, ref_trial.reference.rotations_world,
+                                    str(args.knee_alignment_from))
+        dims = replace(dims, knee_frontal_offset_deg={}, knee_hinge_deg=hinges).validate(str(args.knee_alignment_from))
     out = write_subject_urdf(dims, args.output)
     print(f"wrote {out}: pelvis width {dims.pelvis_width_m:.3f} m, thigh L/R "
           f"{dims.thigh_m['left']:.3f}/{dims.thigh_m['right']:.3f} m, shank L/R "
@@ -162,9 +160,10 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _knee_hinge_text(dims) -> str:
-    """The subject's knee hinges in words (thigh z/x, shank z/x rotations; a frontal offset alone is thigh x)."""
-    return "knee hinge (thigh z/x, shank z/x) L " + ", R ".join(
-        "/".join(f"{v:+.1f}" for v in dims.knee_hinge_of(side)) for side in ("left", "right")) + " deg"
+    """The subject's knee hinges in words (a frontal offset alone is the thigh x)."""
+    from .calibration import hinge_text
+
+    return "knee hinge L " + ", R ".join(hinge_text(dims.knee_hinge_of(side)) for side in ("left", "right"))
 
 
 @command("import-c3d")
@@ -262,12 +261,16 @@ def _run_synth(args: argparse.Namespace) -> int:
                        standing_start_s=args.standing_start, knee_non_hinge_deg=args.knee_non_hinge_deg)
     with atomic_directory(out, force=True) as staging:
         with atomic_file(staging / "subject.urdf") as tmp:
-            shutil.copyfile(args.model, tmp)
+            if model.knees_are_plain_hinges:
+                shutil.copyfile(args.model, tmp)
+            else:  # the reference was made with plain hinges: the trial's model must be the same
+                from .calibration import plain_hinge_urdf
+
+                tmp.write_text(plain_hinge_urdf(args.model))
         write_trial(staging, trial, model_file="subject.urdf")
-    if model.has_knee_frontal_offsets:
-        offsets = model.knee_frontal_offsets_deg
-        print(f"note: the movement library's knees are plain hinges; the model's knee frontal offsets "
-              f"(L/R {offsets['left']:+.1f}/{offsets['right']:+.1f} deg) are not in this reference")
+    if not model.knees_are_plain_hinges:
+        print(f"note: the movement library's knees are plain hinges; {out}/subject.urdf is {args.model} with its "
+              "knees made plain hinges (same lengths and sensor frames), the model this reference is made with")
     print(f"wrote {out}: {args.movement}, {trial.n_samples} samples at {args.rate:g} Hz (seed {args.seed})")
     return 0
 

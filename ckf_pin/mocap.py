@@ -382,7 +382,7 @@ def subject_dimensions(imported: MocapImport, name: str = "subject") -> SubjectD
     hinge (:func:`ckf_pin.calibration.fit_knee_hinges`); through
     :func:`ckf_pin.calibration.dimensions_from_inputs` (plausibility checks, default sensor positions).
     """
-    from .calibration import dimensions_from_inputs, fit_knee_hinges
+    from .calibration import dimensions_from_inputs, fit_knee_hinge_deg
 
     ref = imported.reference
 
@@ -393,8 +393,7 @@ def subject_dimensions(imported: MocapImport, name: str = "subject") -> SubjectD
         pelvis_width_m=mean_dist("left_hip", "right_hip"),
         left_thigh_m=mean_dist("left_hip", "left_knee"), right_thigh_m=mean_dist("right_hip", "right_knee"),
         left_shank_m=mean_dist("left_knee", "left_ankle"), right_shank_m=mean_dist("right_knee", "right_ankle"),
-        knee_hinge_deg={side: fit.hinge_deg for side, fit in
-                        fit_knee_hinges(ref.points_world, ref.rotations_world, imported.source).items()},
+        knee_hinge_deg=fit_knee_hinge_deg(ref.points_world, ref.rotations_world, imported.source),
         name=name, source=imported.source)
 
 

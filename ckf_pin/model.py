@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .checks import MAX_KNEE_AXIS_TILT_RAD
 from .conventions import (
     POINTS,
     SEGMENTS,
@@ -38,7 +39,6 @@ EXPECTED_HIP_AXES = {
     "left": {"flexion": (0, -1, 0), "adduction": (-1, 0, 0), "internal_rotation": (0, 0, -1)},
     "right": {"flexion": (0, -1, 0), "adduction": (1, 0, 0), "internal_rotation": (0, 0, 1)},
 }
-MAX_KNEE_AXIS_TILT_RAD = np.deg2rad(60.0)
 
 
 @dataclass(frozen=True)
@@ -212,15 +212,10 @@ class SubjectModel:
         return self._shank_in_thigh0[side] @ self._knee_axis_shank[side]
 
     @property
-    def knee_frontal_offsets_deg(self) -> dict[str, float]:
-        """Per side, the roll of the knee joint's origin (the knee frontal offset), deg."""
-        return {s: float(np.degrees(np.arctan2(r[2, 1], r[2, 2]))) for s, r in self._shank_in_thigh0.items()}
-
-    @property
-    def has_knee_frontal_offsets(self) -> bool:
-        """Whether a knee is not a plain hinge about y (a knee joint origin with a rotation, or another axis)."""
-        return (any(not np.allclose(r, np.eye(3), atol=1e-12) for r in self._shank_in_thigh0.values())
-                or any(not np.allclose(a, (0.0, 1.0, 0.0), atol=1e-12) for a in self._knee_axis_shank.values()))
+    def knees_are_plain_hinges(self) -> bool:
+        """Whether both knees are plain hinges about the shank's y (thigh and shank frames coincide at 0)."""
+        return (all(np.allclose(r, np.eye(3), atol=1e-12) for r in self._shank_in_thigh0.values())
+                and all(np.allclose(a, (0.0, 1.0, 0.0), atol=1e-12) for a in self._knee_axis_shank.values()))
 
     def with_hinge_knees(self) -> SubjectModel:
         """This subject with plain hinge knees: no origin rotation, the axis the shank's y (frames coincide at 0)."""
@@ -345,7 +340,10 @@ class SubjectModel:
         return q
 
     def knee_flexion_from_rotations(self, r_thigh: np.ndarray, r_shank: np.ndarray, side: str) -> np.ndarray:
-        """Knee flexion (rad) as the rotation of the shank about the knee axis (after the knee's frontal offset)."""
+        """Knee flexion (rad): the rotation of the shank about the knee axis from the knee joint's zero.
+
+        That is the URDF joint value (0 = the straightest leg of the hinge), not the clinical Y-X-Z angle.
+        """
         rel = self._shank_in_thigh0[side].T @ np.swapaxes(r_thigh, -1, -2) @ r_shank
         axis = self._knee_axis_shank[side]
         vee = 0.5 * np.stack([rel[..., 2, 1] - rel[..., 1, 2],

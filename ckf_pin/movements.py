@@ -373,11 +373,12 @@ def plan_to_reference(plan: Plan, model: SubjectModel, standing_height_m: float 
         orientations and knee positions of the reference include it, while hips,
         ankles and segment lengths are unchanged.
 
-    The library's knee is a hinge with the thigh in the shank's sagittal plane: a model with knee
-    frontal offsets is used with its knees as plain hinges (:meth:`SubjectModel.with_hinge_knees`;
-    same lengths and sensor frames), so that feet stay where the plan puts them.
+    The library's knee is a plain hinge about the shank's y: a model with other knees (a frontal
+    offset or a fitted hinge) is used with its knees as plain hinges (:meth:`SubjectModel.with_hinge_knees`;
+    same lengths and sensor frames), so that feet stay where the plan puts them; ``ckf-pin synth``
+    writes that model (:func:`ckf_pin.calibration.plain_hinge_urdf`) with the trial.
     """
-    if model.has_knee_frontal_offsets:
+    if not model.knees_are_plain_hinges:
         model = model.with_hinge_knees()
     ankles, flags = ankle_trajectories(plan)
     r_p = pelvis_rotations(plan)

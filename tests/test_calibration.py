@@ -136,7 +136,8 @@ def test_knee_frontal_offset_is_measured_from_a_reference_and_reaches_the_urdf(t
     subject.write_text('height_m = 1.75\nsex = "male"\n[knee_frontal_offset_deg]\n'
                        + "".join(f"{s} = {whole[s]!r}\n" for s in whole))
     assert run_cli("calibrate", "--subject", str(subject), "-o", str(out)) == 0
-    assert "knee hinge (thigh z/x, shank z/x) L +0.0/+8.7/+0.0/+0.0, R +0.0/-18.3/+0.0/+0.0 deg" in (
+    assert ("knee hinge L thigh z/x +0.0/+8.7, shank z/x +0.0/+0.0 deg, R thigh z/x +0.0/-18.3, shank z/x "
+            "+0.0/+0.0 deg") in (
         capsys.readouterr().out)
     model = SubjectModel.from_urdf(out)
     eye = np.repeat(np.eye(3)[None], 1, axis=0)
@@ -197,7 +198,7 @@ def test_knee_hinge_fit_recovers_the_hinge_and_the_urdf_reproduces_it(hinge, tmp
             assert model.knee_flexion_from_rotations(r_t, r_s, side) == pytest.approx(angle, abs=1e-12)
             assert np.allclose(model.knee_axis_thigh(side), before @ np.array([0.0, 1.0, 0.0]), atol=1e-12)
     plain = model.with_hinge_knees()
-    assert not plain.has_knee_frontal_offsets and model.has_knee_frontal_offsets == any(hinge)
+    assert plain.knees_are_plain_hinges and model.knees_are_plain_hinges == (not any(hinge))
     assert all(np.allclose(plain.knee_axis_shank(s), (0, 1, 0)) for s in ("left", "right"))
     assert plain.thigh_length_m("left") == pytest.approx(model.thigh_length_m("left"), abs=1e-12)
 
@@ -206,7 +207,7 @@ def test_knee_hinge_fit_of_the_treadmill_walk(tmp_path, capsys):
     """On the Vicon walk the fitted hinge leaves 2-4 deg of misfit against 13-17 deg for the frontal offset
     alone, both halves of the recording agree within 2 deg, and ``--knee-alignment-from`` writes it."""
     import numpy as np
-    from ckf_pin.calibration import fit_knee_hinges
+    from ckf_pin.calibration import fit_knee_hinges, hinge_text
     from ckf_pin.examples import example_path
 
     from ckf_pin.trial import read_trial
@@ -223,8 +224,8 @@ def test_knee_hinge_fit_of_the_treadmill_walk(tmp_path, capsys):
     assert run_cli("calibrate", "--height", "1.75", "--sex", "male", "--knee-alignment-from",
                    str(example_path("treadmill_walk")), "-o", str(out)) == 0
     printed = capsys.readouterr().out
-    left = "/".join(f"{v:+.1f}" for v in whole["left"].hinge_deg)
-    assert f"knee hinge (thigh z/x, shank z/x) L {left}" in printed
+    left, right = (hinge_text(whole[s].hinge_deg) for s in ("left", "right"))
+    assert f"knee hinge L {left}, R {right}" in printed
     model = SubjectModel.from_urdf(out)
     for side in ("left", "right"):
         assert np.degrees(np.arccos(model.knee_axis_shank(side)[1])) > 15.0  # the fitted axis, not the shank's y
@@ -276,3 +277,20 @@ def test_knee_alignment_needs_a_reference(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "reference" in err and "--knee-alignment-from" in err, err
     assert not out.exists()
+
+
+def test_knee_hinges_no_model_accepts_are_refused_naming_the_subject_file(tmp_path, capsys):
+    """Angles within ±45 deg whose straightest leg a loaded URDF would refuse (thigh and shank lines 80 deg
+    apart) are refused on the subject file's field, before any URDF is written (not on the URDF that would
+    have been written); the largest accepted angles load."""
+    bad = tmp_path / "s.toml"
+    bad.write_text('height_m = 1.75\nsex = "male"\n[knee_hinge_deg]\nleft = [45, 0, 45, 45]\n')
+    assert run_cli("calibrate", "--subject", str(bad), "-o", str(tmp_path / "ok.urdf")) == 0
+    capsys.readouterr()
+    for hinge, words in (("[0, 40, 0, 40]", "straightest leg bent by 80 deg"),
+                         ("[0, 0, 0, 46]", "within ±45 deg")):
+        bad.write_text(f'height_m = 1.75\nsex = "male"\n[knee_hinge_deg]\nleft = {hinge}\n')
+        assert run_cli("calibrate", "--subject", str(bad), "-o", str(tmp_path / "a.urdf")) == 2, hinge
+        err = capsys.readouterr().err
+        assert "s.toml" in err and "knee_hinge_deg.left" in err and words in err, err
+    assert not (tmp_path / "a.urdf").exists()

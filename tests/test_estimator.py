@@ -362,16 +362,18 @@ def flexion_rmse(result, trial):
     return next(r["rmse_deg"] for r in rows if r["joint"] == "knee_flexion" and r["side"] == "mean")
 
 
-def test_a_walk_with_exactly_the_fitted_knee_hinge_is_estimated_within_half_a_degree(exact_hinge_walk,
-                                                                                     example_model):
+def test_a_walk_with_exactly_the_fitted_knee_hinge_is_estimated_within_a_quarter_degree(exact_hinge_walk,
+                                                                                        example_model):
     """The bundled walk with rigid legs and each knee made exactly the URDF's fitted hinge (conftest): with
-    ideal sensors and exact distances the smoothed knee and hip flexion are within 0.5 deg (measured 0.27),
+    ideal sensors and exact distances the smoothed knee and hip flexion of each leg are within 0.25 deg
+    (measured 0.09; 0.27 before the hinge's zero was put at the straightest leg),
     through Pinocchio's general knee axis, the constraint solver and the thigh rebuilt from that axis. The
     recorded knees, which depart from any hinge, give about 5 deg (docs/results/hard.txt)."""
-    assert example_model.has_knee_frontal_offsets
+    assert not example_model.knees_are_plain_hinges
     base = exact_hinge_walk
     trial = simulate_trial(base.time_s, base.sampling_rate_hz, base.reference, example_model,
                            SimulationSettings(sigma_dist_m=0.0, imu_noise="none", seed=0), name="exact-hinge")
     result = Estimator(EstimatorSettings()).estimate(trial, example_model)
-    rows = {r["joint"]: r for r in evaluate(result.pose, trial.reference)["angles"] if r["side"] == "mean"}
-    assert rows["knee_flexion"]["rmse_deg"] < 0.5 and rows["hip_flexion"]["rmse_deg"] < 0.5, rows
+    rows = [r for r in evaluate(result.pose, trial.reference)["angles"]
+            if r["joint"] in ("knee_flexion", "hip_flexion") and r["side"] in ("left", "right")]
+    assert len(rows) == 4 and all(r["rmse_deg"] < 0.25 for r in rows), rows

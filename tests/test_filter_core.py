@@ -221,3 +221,33 @@ def test_a_run_continued_on_new_arrays_equals_one_run(template_model):
     parts = [kf.run(pre.free_acceleration[a:b], pre.foot_stationary[a:b], prepared.distances_m[a:b], geo[a:b])[0]
              for a, b in ((0, 137), (137, 250), (250, trial.n_samples))]
     np.testing.assert_allclose(np.concatenate(parts), whole, rtol=0, atol=1e-12)
+
+
+def test_stream_and_chunks_equal_batch_where_the_speed_veto_fires(template_model, tmp_path):
+    """The shuffle's slow glides (seed 2 of the hard suite, realistic sensors) are where the speed veto
+    refuses flags: the streaming estimator and the chunked causal run give the batch's flags and states."""
+    from ckf_pin.chunked import run_causal_chunked
+    from ckf_pin.estimator import write_estimate
+    from ckf_pin.trial import read_csv, write_trial
+
+    ref = synthesize("shuffle", template_model, duration_s=30.0, seed=2, knee_non_hinge_deg=4.0)
+    trial = simulate_trial(ref.time_s, 100.0, ref.reference, template_model,
+                           SimulationSettings(sigma_dist_m=0.1, seed=2, orientation_error_deg=1.0,
+                                              sensor_offsets=True, gyro_bias_dps=0.5))
+    settings = EstimatorSettings(mode="causal")
+    batch = Estimator(settings).estimate(trial, template_model)
+    unvetoed = Estimator(replace(settings, step_speed_max_m_s=None)).estimate(trial, template_model)
+    changed = int(np.sum(batch.pose.foot_stationary != unvetoed.pose.foot_stationary))
+    assert changed > 0  # the veto acts on this trial
+    states, flags = _stream(settings, trial, template_model,
+                            reference_start=ReferenceStart.from_reference(trial.reference),
+                            segment_from_sensor={s: trial.sensors[s].segment_from_sensor for s in SENSORS})
+    np.testing.assert_array_equal(flags, batch.pose.foot_stationary)
+    np.testing.assert_allclose(states, batch.state, rtol=0, atol=1e-9)
+    write_trial(tmp_path / "t", trial, model_file=str(template_path()))
+    write_estimate(tmp_path / "whole.csv", batch)
+    header, expected = read_csv(tmp_path / "whole.csv")
+    for chunk_rows in (7, 50, 333):
+        run_causal_chunked(tmp_path / "t", template_model, settings, tmp_path / "chunked.csv", chunk_rows=chunk_rows)
+        h, got = read_csv(tmp_path / "chunked.csv")
+        assert h == header and np.nanmax(np.abs(got - expected)) <= 1e-6, chunk_rows

@@ -236,7 +236,7 @@ def test_synthesis_with_a_knee_offset_model_keeps_feet_still(offset_knee_model, 
     from ckf_pin.conventions import POINTS
     from ckf_pin.movements import synthesize
 
-    assert offset_knee_model.has_knee_frontal_offsets
+    assert not offset_knee_model.knees_are_plain_hinges
     ref = synthesize("walk", offset_knee_model, duration_s=10, seed=0).reference
     for j, side in enumerate(("left", "right")):
         ankle = ref.points_world[:, POINTS.index(f"{side}_ankle")]
@@ -247,4 +247,36 @@ def test_synthesis_with_a_knee_offset_model_keeps_feet_still(offset_knee_model, 
     dims = dimensions_from_inputs(height_m=1.72, sex="female", knee_frontal_offset_deg={"left": 9.0, "right": -18.0})
     urdf = write_subject_urdf(dims, tmp_path / "s.urdf")
     assert main(["synth", "walk", "--model", str(urdf), "--duration", "3", "-o", str(tmp_path / "t")]) == 0
-    assert "knee frontal offsets (L/R +9.0/-18.0 deg) are not in this reference" in capsys.readouterr().out
+    assert "its knees made plain hinges" in capsys.readouterr().out
+
+
+def test_synth_writes_the_plain_hinge_model_its_reference_is_made_with(example_model, tmp_path, capsys):
+    """`synth` with the bundled fitted-hinge subject writes that subject with plain hinge knees (lengths and
+    sensor frames kept), so ideal sensors and exact distances give ~0 error with the trial's own model;
+    with the fitted model the same reference is off by several degrees."""
+    from ckf_pin import SubjectModel
+    from ckf_pin.cli import main
+    from ckf_pin.estimator import Estimator, EstimatorSettings
+    from ckf_pin.evaluation import evaluate
+    from ckf_pin.simulate import SimulationSettings, simulate_trial
+    from ckf_pin.trial import read_trial
+
+    assert not example_model.knees_are_plain_hinges
+    out = tmp_path / "t"
+    assert main(["synth", "walk", "--model", str(example_model.source), "--duration", "8", "-o", str(out)]) == 0
+    assert "knees made plain hinges" in capsys.readouterr().out
+    written = SubjectModel.from_urdf(out / "subject.urdf")
+    assert written.knees_are_plain_hinges
+    for side in ("left", "right"):
+        assert written.thigh_length_m(side) == pytest.approx(example_model.thigh_length_m(side), abs=1e-9)
+        for sensor in ("pelvis", f"{side}_shank"):
+            for a, b in zip(written.sensor_placement(sensor), example_model.sensor_placement(sensor), strict=True):
+                np.testing.assert_allclose(a, b, atol=1e-9)
+    trial = read_trial(out, require_sensors=False)
+    errors = {}
+    for name, model in (("written", written), ("fitted", example_model)):
+        sim = simulate_trial(trial.time_s, trial.sampling_rate_hz, trial.reference, model,
+                             SimulationSettings(sigma_dist_m=0.0, imu_noise="none"))
+        rows = evaluate(Estimator(EstimatorSettings()).estimate(sim, model).pose, trial.reference)["angles"]
+        errors[name] = next(r["rmse_deg"] for r in rows if r["joint"] == "knee_flexion" and r["side"] == "mean")
+    assert errors["written"] < 0.1 and errors["fitted"] > 2.0, errors

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ckf_pin.estimator import EstimatorSettings
 from ckf_pin.preprocessing import StreamingStationaryDetector, detect_stationary
@@ -48,9 +49,5 @@ def test_the_streaming_detector_gives_the_whole_trial_flags_with_the_veto():
     flags += stream.finish()
     np.testing.assert_array_equal(np.array(flags), whole)
     # the veto needs the vector; a stream without it is refused rather than silently unvetoed
-    try:
+    with pytest.raises(ValueError, match="speed_max_m_s"):
         StreamingStationaryDetector(RATE_HZ, detection).push(1.0, 0.0)
-    except ValueError as err:
-        assert "speed_max_m_s" in str(err)
-    else:
-        raise AssertionError("push without the acceleration vector was accepted")
