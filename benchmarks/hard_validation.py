@@ -203,7 +203,8 @@ def run_case(case: Case, configs: dict[str, dict]) -> list[dict]:
 # --------------------------------------------------------------------------- configurations
 BEFORE = {"mode": "causal", "step_gyro_max_rad_s": None, "step_acc_mean_max_m_s2": None, "gate_reacquire_samples": 0,
           "angular_acceleration": "backward", "distance_model": "knee-angle", "zupt_gate_chi2": 0.0,
-          "step_min_run_samples": 6, "sigma2_acc": 100.0, "step_speed_max_m_s": None}
+          "step_min_run_samples": 6, "sigma2_acc": 100.0, "step_speed_max_m_s": None,
+          "scale_large_constraint_steps": False}
 """The causal estimator as issue 10 found it (its defaults then)."""
 
 
@@ -216,6 +217,7 @@ def ladder() -> dict[str, dict]:
         "+detector: and speed veto 0.2 m/s": {**BEFORE, "step_gyro_max_rad_s": 2.0, "step_acc_mean_max_m_s2": 2.0,
                                               "step_speed_max_m_s": 0.2},
         "+gate re-acquisition (5 samples)": {**BEFORE, "gate_reacquire_samples": 5},
+        "+scaled constraint steps (0.5 m)": {**BEFORE, "scale_large_constraint_steps": True},
         "+central-difference lever arm": {**BEFORE, "angular_acceleration": "central"},
         "+range measurement": {**BEFORE, "distance_model": "range"},
         "+anisotropic pseudo-measurement": {**BEFORE, "distance_noise": "anisotropic"},

@@ -172,6 +172,11 @@ class FilterSettings:
     sckf_max_iterations, projection_iterations : int
     max_constraint_step_m : float
         A constraint iteration that would move a position by more than this is not taken (counted).
+    scale_large_constraint_steps : bool
+        Ours: such an iteration is instead scaled down to ``max_constraint_step_m`` and taken (a
+        trust region, without its covariance reduction; a failure only if the iterations run out),
+        so a state that has drifted far from the constraints is brought back rather than left
+        unconstrained from then on (real data: a 2 m hip-ankle distance after a swing).
     root_tolerance_rad : float
         Tolerance outside the knee range within which a root still counts as inside.
     """
@@ -203,6 +208,7 @@ class FilterSettings:
     sckf_max_iterations: int = field(default=500, metadata=bounds(0, 100000))
     projection_iterations: int = field(default=20, metadata=bounds(1, 100000))
     max_constraint_step_m: float = field(default=0.5, metadata=bounds(0.0, 100.0, min_exclusive=True))
+    scale_large_constraint_steps: bool = False
     root_tolerance_rad: float = field(default=ROOT_TOLERANCE_RAD, metadata=bounds(0.0, np.pi))
 
     def __post_init__(self) -> None:
@@ -226,7 +232,9 @@ class FilterSettings:
             zupt_gate_chi2=float(self.zupt_gate_chi2),
             solver=SOLVERS.index(self.solver), sckf_max_iterations=int(self.sckf_max_iterations),
             projection_iterations=int(self.projection_iterations),
-            max_constraint_step_m=float(self.max_constraint_step_m), root_tolerance_rad=float(self.root_tolerance_rad))
+            max_constraint_step_m=float(self.max_constraint_step_m),
+            scale_large_constraint_steps=bool(self.scale_large_constraint_steps),
+            root_tolerance_rad=float(self.root_tolerance_rad))
 
 
 class CoreSettings(NamedTuple):
@@ -259,6 +267,7 @@ class CoreSettings(NamedTuple):
     sckf_max_iterations: int
     projection_iterations: int
     max_constraint_step_m: float
+    scale_large_constraint_steps: bool
     root_tolerance_rad: float
 
 
@@ -830,6 +839,17 @@ def _step_too_large(ws: Workspace, st: CoreSettings) -> bool:
 
 
 @njit(cache=True)
+def _scale_step(ws: Workspace, st: CoreSettings) -> None:
+    """Scale the step so that no position moves by more than ``max_constraint_step_m``."""
+    biggest = 0.0
+    for i in range(9):
+        biggest = max(biggest, abs(ws.step[i]))
+    f = st.max_constraint_step_m / biggest
+    for c in range(N_STATE):
+        ws.step[c] *= f
+
+
+@njit(cache=True)
 def _sckf_should_stop(ws: Workspace, m: int) -> bool:
     """De Geeter's test: stop when no row has max_k(D_jk² P_kk) / (D_j P D_jᵀ) < 100."""
     for j in range(m):
@@ -877,9 +897,14 @@ def constrain(ws: Workspace, x: np.ndarray, P: np.ndarray, geo_k: np.ndarray, kn
             if worst < 1e-10:
                 break
             _constraint_products(ws, m, pc)
-            if not _solve_and_step(ws, m, 1.0) or _step_too_large(ws, st):
+            if not _solve_and_step(ws, m, 1.0):
                 counters[C.constraint_failures] += 1
                 break
+            if _step_too_large(ws, st):
+                if not st.scale_large_constraint_steps:
+                    counters[C.constraint_failures] += 1
+                    break
+                _scale_step(ws, st)
             for c in range(N_STATE):
                 xc[c] += ws.step[c]
             counters[C.constraint_iterations] += 1
@@ -890,9 +915,18 @@ def constrain(ws: Workspace, x: np.ndarray, P: np.ndarray, geo_k: np.ndarray, kn
             if _sckf_should_stop(ws, m):
                 break
             # R_i = 0.1 D P Dᵀ e^-i, so D P Dᵀ + R_i = (1 + 0.1 e^-i) D P Dᵀ
-            if not _solve_and_step(ws, m, 1.0 + 0.1 * math.exp(-i)) or _step_too_large(ws, st):
+            if not _solve_and_step(ws, m, 1.0 + 0.1 * math.exp(-i)):
                 counters[C.constraint_failures] += 1
                 break
+            if _step_too_large(ws, st):
+                if not st.scale_large_constraint_steps or i == st.sckf_max_iterations:
+                    counters[C.constraint_failures] += 1
+                    break
+                _scale_step(ws, st)
+                for c in range(N_STATE):
+                    xc[c] += ws.step[c]
+                counters[C.constraint_iterations] += 1
+                continue
             # P~ <- P~ - K D P~ (Joseph's form for this gain; only rows 0..8 are read again)
             for j in range(m):
                 for c in range(N_STATE):

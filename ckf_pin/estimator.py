@@ -153,6 +153,9 @@ class EstimatorSettings:
     step_min_run_samples : int or None
         Stationary runs shorter than this many samples are dropped; each estimate of a stream
         waits for it (None: :data:`DEFAULT_STEP_MIN_RUN_SAMPLES`, also with ``paper``).
+    scale_large_constraint_steps : bool or None
+        A constraint iteration that would move a position by more than 0.5 m is scaled down and
+        taken instead of abandoned (:class:`~ckf_pin.ckf.FilterSettings`; None: on, off with ``paper``).
     """
 
     algorithm: Algorithm = "ckf-3imu+d"
@@ -181,6 +184,7 @@ class EstimatorSettings:
     step_speed_max_m_s: float | None = field(default=DEFAULT_STEP_SPEED_MAX_M_S,
                                              metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_min_run_samples: int | None = field(default=None, metadata=bounds(1, 100000))
+    scale_large_constraint_steps: bool | None = None
 
     def __post_init__(self) -> None:
         validate_fields(self, owner="settings")
@@ -246,6 +250,8 @@ class EstimatorSettings:
                                     else (0 if self.paper else DEFAULT_GATE_REACQUIRE_SAMPLES)),
             zupt_gate_chi2=(self.zupt_gate_chi2 if self.zupt_gate_chi2 is not None
                             else (0.0 if self.paper else DEFAULT_ZUPT_GATE_CHI2)),
+            scale_large_constraint_steps=(not self.paper if self.scale_large_constraint_steps is None
+                                          else self.scale_large_constraint_steps),
         )
 
     def step_detection(self) -> StepDetection:

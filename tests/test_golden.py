@@ -35,7 +35,7 @@ _RECORD = _recorder()
 CONFIGS = _RECORD.CONFIGS
 LEGACY = {"angular_acceleration": "backward", "mode": "causal", "step_gyro_max_rad_s": None,
           "step_acc_mean_max_m_s2": None, "gate_reacquire_samples": 0, "sigma2_acc": 100.0,
-          "step_min_run_samples": 6, "step_speed_max_m_s": None}
+          "step_min_run_samples": 6, "step_speed_max_m_s": None, "scale_large_constraint_steps": False}
 """Settings whose default changed since the recording (issues 10, 13), pinned to the recorded behaviour."""
 CASES = tuple(_RECORD.CASES)
 
@@ -73,3 +73,23 @@ def test_the_cases_reach_every_branch():
     for name in ("distances_missing", "distances_rejected_reach", "distances_rejected_gate", "rom_active",
                  "constraint_failures"):
         assert total[name] > 0, name
+
+
+@pytest.mark.parametrize("case", ["high-knee-jog", "jog-noisy"])
+def test_scaled_constraint_steps_keep_the_legs_together_where_the_guard_gave_up(trials, case):
+    """CKF-3IMU on the recorded cases where the 0.5 m step guard abandoned constraint updates (37 and 20
+    times): the thigh then stretched by 0.56 m and 0.18 m. Scaling such a step down to 0.5 m and going on
+    (the default, ``scale_large_constraint_steps``) leaves no failure and the thigh within 4 cm."""
+    trial, model = trials[case]
+    lengths = {}
+    for scale in (False, True):
+        settings = EstimatorSettings(**CONFIGS["imu-default"], **{**LEGACY, "scale_large_constraint_steps": scale})
+        result = Estimator(settings).estimate(trial, model)
+        pose = result.pose
+        stretch = max(float(np.max(np.abs(np.linalg.norm(pose.point(f"{s}_hip") - pose.point(f"{s}_knee"), axis=1)
+                                          - model.thigh_length_m(s)))) for s in ("left", "right"))
+        lengths[scale] = (result.counters["constraint_failures"], stretch)
+    assert lengths[False][0] > 0 and lengths[False][1] > 0.15, lengths
+    assert lengths[True][0] == 0 and lengths[True][1] < 0.04, lengths
+    assert EstimatorSettings().filter_settings().scale_large_constraint_steps
+    assert not EstimatorSettings(paper=True).filter_settings().scale_large_constraint_steps
