@@ -850,6 +850,21 @@ def _scale_step(ws: Workspace, st: CoreSettings) -> None:
 
 
 @njit(cache=True)
+def _limit_step(ws: Workspace, st: CoreSettings, counters: np.ndarray, last: bool) -> int:
+    """The step guard: 0 the step is within it; 1 it was scaled down to it; -1 refused (a failure, counted).
+
+    A step is refused when scaling is off, or on the last iteration (nothing would follow it).
+    """
+    if not _step_too_large(ws, st):
+        return 0
+    if not st.scale_large_constraint_steps or last:
+        counters[C.constraint_failures] += 1
+        return -1
+    _scale_step(ws, st)
+    return 1
+
+
+@njit(cache=True)
 def _sckf_should_stop(ws: Workspace, m: int) -> bool:
     """De Geeter's test: stop when no row has max_k(D_jk² P_kk) / (D_j P D_jᵀ) < 100."""
     for j in range(m):
@@ -900,11 +915,8 @@ def constrain(ws: Workspace, x: np.ndarray, P: np.ndarray, geo_k: np.ndarray, kn
             if not _solve_and_step(ws, m, 1.0):
                 counters[C.constraint_failures] += 1
                 break
-            if _step_too_large(ws, st):
-                if not st.scale_large_constraint_steps:
-                    counters[C.constraint_failures] += 1
-                    break
-                _scale_step(ws, st)
+            if _limit_step(ws, st, counters, False) < 0:
+                break
             for c in range(N_STATE):
                 xc[c] += ws.step[c]
             counters[C.constraint_iterations] += 1
@@ -918,11 +930,10 @@ def constrain(ws: Workspace, x: np.ndarray, P: np.ndarray, geo_k: np.ndarray, kn
             if not _solve_and_step(ws, m, 1.0 + 0.1 * math.exp(-i)):
                 counters[C.constraint_failures] += 1
                 break
-            if _step_too_large(ws, st):
-                if not st.scale_large_constraint_steps or i == st.sckf_max_iterations:
-                    counters[C.constraint_failures] += 1
-                    break
-                _scale_step(ws, st)
+            guard = _limit_step(ws, st, counters, i == st.sckf_max_iterations)
+            if guard < 0:
+                break
+            if guard > 0:  # a scaled step: taken without the covariance reduction of a full one
                 for c in range(N_STATE):
                     xc[c] += ws.step[c]
                 counters[C.constraint_iterations] += 1
