@@ -486,21 +486,19 @@ def rigidity_check() -> list[str]:
 def _best_hinge_flexion_error(rel: np.ndarray, before: np.ndarray, after: np.ndarray, r_shank: np.ndarray,
                               reference_flexion: np.ndarray, side: str) -> np.ndarray:
     """Per frame, the knee flexion error of ``before @ Ry(theta) @ after`` at its best theta (thigh known), deg."""
-    from ckf_pin.conventions import knee_angles
+    from ckf_pin.calibration.knee_alignment import hinge_residual
 
-    m = np.swapaxes(before, -1, -2) @ rel @ np.swapaxes(after, -1, -2)
-    theta = np.arctan2(m[:, 0, 2] - m[:, 2, 0], m[:, 0, 0] + m[:, 2, 2])  # least squares (knee_alignment)
-    c, s = np.cos(theta), np.sin(theta)
-    ry = np.zeros((len(theta), 3, 3))
-    ry[:, 0, 0], ry[:, 0, 2], ry[:, 1, 1], ry[:, 2, 0], ry[:, 2, 2] = c, s, 1.0, -s, c
-    r_thigh = r_shank @ np.swapaxes(before @ ry @ after, -1, -2)
+    from ckf_pin.conventions import knee_angles, rot_y
+
+    _, theta = hinge_residual(rel, before, after)
+    r_thigh = r_shank @ np.swapaxes(before @ rot_y(theta) @ after, -1, -2)
     return np.degrees(knee_angles(r_thigh, r_shank, side)[:, 0]) - reference_flexion
 
 
 def hinge_check() -> list[str]:
     """The real treadmill walk's knee against three hinge forms, each at its best angle per frame (a bound)."""
     from ckf_pin.calibration import fit_knee_hinges, knee_frontal_offsets_deg
-    from ckf_pin.calibration.knee_alignment import hinge_rotations
+    from ckf_pin.calibration.knee_alignment import hinge_residual, hinge_rotations
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
@@ -520,27 +518,25 @@ def hinge_check() -> list[str]:
         r_t, r_s = r_t[ok], r_s[ok]
         rel = np.swapaxes(r_t, -1, -2) @ r_s
         flexion = np.degrees(knee_angles(r_t, r_s, side)[:, 0])
-        eye = np.broadcast_to(np.eye(3), rel.shape)
+        eye = np.eye(3)
 
         def error(before: np.ndarray, after: np.ndarray, rel: np.ndarray = rel, r_s: np.ndarray = r_s,
                   flexion: np.ndarray = flexion, side: str = side) -> float:
-            e = _best_hinge_flexion_error(rel, np.broadcast_to(before, rel.shape), np.broadcast_to(after, rel.shape),
-                                          r_s, flexion, side)
+            e = _best_hinge_flexion_error(rel, before, after, r_s, flexion, side)
             return float(np.sqrt(np.mean(e ** 2)))
 
-        def residual(rotvec: np.ndarray, rel: np.ndarray = rel) -> np.ndarray:
-            after = Rotation.from_rotvec(rotvec).as_matrix()
-            m = rel @ after.T
-            theta = np.arctan2(m[:, 0, 2] - m[:, 2, 0], m[:, 0, 0] + m[:, 2, 2])
+        def residual(rotvec: np.ndarray, rel: np.ndarray = rel, eye: np.ndarray = eye) -> np.ndarray:
+            m = rel @ Rotation.from_rotvec(rotvec).as_matrix().T
+            _, theta = hinge_residual(m, eye, eye)
             return (Rotation.from_euler("y", theta[:, None]).inv() * Rotation.from_matrix(m)).magnitude()
 
         start = Rotation.from_matrix(rel[np.argmin(np.abs(flexion))]).as_rotvec()
         after = Rotation.from_rotvec(least_squares(residual, start).x).as_matrix()
         fitted_deg = np.degrees(np.linalg.norm(Rotation.from_matrix(after).as_rotvec()))
         lines.append(f"  {side:5s}  frontal offset ({offsets[side]:.1f} deg before the hinge, axis fixed in shank): "
-                     f"{error(Rotation.from_euler('x', np.radians(offsets[side])).as_matrix(), eye[0]):.2f};  a "
+                     f"{error(Rotation.from_euler('x', np.radians(offsets[side])).as_matrix(), eye):.2f};  a "
                      f"rotation after the hinge only (axis fixed in the thigh, {fitted_deg:.1f} deg): "
-                     f"{error(eye[0], after):.2f};  the fitted hinge (the model import-c3d writes: rotations before "
+                     f"{error(eye, after):.2f};  the fitted hinge (the model import-c3d writes: rotations before "
                      f"and after): {error(*hinge_rotations(fits[side].hinge_deg)):.2f}")
     return lines
 

@@ -31,13 +31,12 @@ CASES = (("ideal", 0.0, (0,)), ("realistic", 0.02, (0, 1, 2)), ("realistic", 0.1
 
 def fit_after_hinge(rel: np.ndarray) -> tuple[np.ndarray, float]:
     """``Rz(gamma) Rx(alpha)`` minimising the misfit of ``rel = Ry(theta) C`` (theta best per frame); rad, rms deg."""
+    from ckf_pin.calibration.knee_alignment import hinge_residual
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
     def misfit(p: np.ndarray) -> np.ndarray:
-        m = rel @ Rotation.from_euler("zx", p).as_matrix().T
-        theta = np.arctan2(m[:, 0, 2] - m[:, 2, 0], m[:, 0, 0] + m[:, 2, 2])
-        return (Rotation.from_euler("y", theta[:, None]).inv() * Rotation.from_matrix(m)).magnitude()
+        return hinge_residual(rel, np.eye(3), Rotation.from_euler("zx", p).as_matrix())[0]
 
     sol = least_squares(misfit, np.zeros(2))
     return sol.x, float(np.degrees(np.sqrt(np.mean(misfit(sol.x) ** 2))))

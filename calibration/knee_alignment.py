@@ -134,30 +134,30 @@ def check_hinge(hinge_deg, source: str, field: str) -> None:
     Raises
     ------
     InputError
-        An angle beyond :data:`MAX_HINGE_ROTATION_DEG`, a knee axis more than
-        :data:`ckf_pin.checks.MAX_KNEE_AXIS_TILT_RAD` from the shank's y, or a straightest leg whose
-        thigh and shank lines are further apart than the loaded model's check allows
-        (:data:`ckf_pin.checks.MIN_DOWNWARD_COSINE`).
+        An angle beyond :data:`MAX_HINGE_ROTATION_DEG`, or a straightest leg whose thigh and shank
+        lines are further apart than the loaded model's check allows
+        (:data:`ckf_pin.checks.MIN_DOWNWARD_COSINE`). The knee axis's tilt from the shank's y,
+        ``acos(cos(shank_z) cos(shank_x))``, is at most 60 deg within the angle bound, the loaded
+        model's limit (:data:`ckf_pin.checks.MAX_KNEE_AXIS_TILT_RAD`), so it needs no test here.
     """
-    from ckf_pin.checks import MAX_KNEE_AXIS_TILT_RAD, MIN_DOWNWARD_COSINE
+    from ckf_pin.checks import MIN_DOWNWARD_COSINE
 
     worst = max(abs(float(v)) for v in hinge_deg)
     if worst > MAX_HINGE_ROTATION_DEG:
         raise InputError(source, field, f"an angle of {worst:.1f} deg; expected each within "
                          f"±{MAX_HINGE_ROTATION_DEG:g} deg (are the thigh and shank orientations of the same leg?)")
     before, after = hinge_rotations(hinge_deg)
-    tilt = float(np.degrees(np.arccos(np.clip((after.T @ [0.0, 1.0, 0.0])[1], -1.0, 1.0))))
-    if tilt > np.degrees(MAX_KNEE_AXIS_TILT_RAD):
-        raise InputError(source, field, f"puts the knee axis {tilt:.0f} deg from the shank's y; expected at most "
-                         f"{np.degrees(MAX_KNEE_AXIS_TILT_RAD):.0f} deg")
     bend = float(np.degrees(np.arccos(np.clip((before @ after)[2, 2], -1.0, 1.0))))
     if bend > np.degrees(np.arccos(MIN_DOWNWARD_COSINE)):
         raise InputError(source, field, f"leaves the straightest leg bent by {bend:.0f} deg between the thigh's and "
                          f"the shank's lines; expected at most {np.degrees(np.arccos(MIN_DOWNWARD_COSINE)):.0f} deg")
 
 
-def _hinge_residual(thigh_to_shank: np.ndarray, before: np.ndarray, after: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame, the angle (rad) between ``thigh_to_shank`` and ``before Ry(theta) after`` at the best theta; theta."""
+def hinge_residual(thigh_to_shank: np.ndarray, before: np.ndarray, after: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, the angle (rad) between ``thigh_to_shank`` and ``before Ry(theta) after`` at the best theta; theta.
+
+    ``thigh_to_shank`` is (N, 3, 3); ``before`` and ``after`` are single rotations (3, 3).
+    """
     m = before.T @ thigh_to_shank @ after.T
     theta = np.arctan2(m[:, 0, 2] - m[:, 2, 0], m[:, 0, 0] + m[:, 2, 2])
     c, s = np.cos(theta), np.sin(theta)
@@ -181,7 +181,7 @@ def hinge_flexion(thigh_to_shank: np.ndarray, hinge_deg) -> tuple[np.ndarray, np
     flexion_rad, misfit_rad : ndarray, shape (N,)
         The angle of ``before Ry(flexion) after`` closest to each rotation, and the angle between the two.
     """
-    misfit, theta = _hinge_residual(np.asarray(thigh_to_shank, dtype=float), *hinge_rotations(hinge_deg))
+    misfit, theta = hinge_residual(np.asarray(thigh_to_shank, dtype=float), *hinge_rotations(hinge_deg))
     return theta, misfit
 
 
@@ -239,13 +239,13 @@ def fit_knee_hinges(points_world: np.ndarray, rotations_world: np.ndarray,
 
         def residual(p: np.ndarray, rel: np.ndarray = rel, scale: float = scale) -> np.ndarray:
             before, after = hinge_rotations(np.degrees(p))
-            return np.concatenate([scale * _hinge_residual(rel, before, after)[0], HINGE_RIDGE * p])
+            return np.concatenate([scale * hinge_residual(rel, before, after)[0], HINGE_RIDGE * p])
 
         p = least_squares(residual, np.zeros(4)).x
         hinge = tuple(float(v) for v in np.degrees(p))
         check_hinge(hinge, source, f"{side}_thigh, {side}_shank (the fitted knee hinge)")
-        err, theta = _hinge_residual(rel, *hinge_rotations(hinge))
-        err_offset, _ = _hinge_residual(rel, *hinge_rotations((0.0, offsets[side], 0.0, 0.0)))
+        err, theta = hinge_residual(rel, *hinge_rotations(hinge))
+        err_offset, _ = hinge_residual(rel, *hinge_rotations((0.0, offsets[side], 0.0, 0.0)))
         lo, hi = np.percentile(np.degrees(theta), [5, 95])
         out[side] = KneeHingeFit(
             hinge_deg=hinge,  # type: ignore[arg-type]
