@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/hard_validation.py [-j 2] [--quick] [--ladder] [-o docs/results/hard.txt]
+    python benchmarks/hard_validation.py [-j 2] [--quick] [--select] [-o docs/results/hard.txt]
 
 Trials: the synthetic movement library (everyday movements and the paper's
 Table I) and real human motion from motion capture (the bundled Vicon treadmill
@@ -12,7 +12,8 @@ realistic sensors (MEMS noise with gyro bias, a slowly varying ~1 deg error of
 the vendor orientation, sensors mounted off the joint centres with stated
 ``position_m`` and non-identity mountings, a knee that is not a perfect hinge in
 the synthetic references) at sigma_dist 0, 0.02, 0.05, 0.1 and 0.2 m, seeds 0-2,
-plus an ideal condition (no noise, sigma_dist 0). **Kept aside**: the movements
+plus an ideal condition (no noise, sigma_dist 0, on the same references, non-hinge knee
+included). **Kept aside**: the movements
 in :data:`KEPT_ASIDE` and seed 3 of every movement are reported separately and
 never used to choose a setting.
 
@@ -21,7 +22,7 @@ removed ("bias-removed") and plain, and CC, mean of both legs; stationary-foot
 false positives (detected while the true ankle moves faster than 0.3 m/s) and
 recall against the reference flags.
 
-``--ladder`` adds the cause-by-cause table: the estimator before the fixes of
+The report opens with the cause-by-cause table: the estimator before the fixes of
 issue 10 (the paper's detector, no gate re-acquisition, backward-difference lever
 arm, the model's sensor position), then each fix added alone and all together.
 """
@@ -139,8 +140,8 @@ def make_trial(case: Case):
         if case.source not in MOVEMENTS:
             raise KeyError(case.source)
         duration = {**SUITE, **EVERYDAY}[case.source]
-        ref = synthesize(case.source, model, duration_s=duration, seed=case.seed,
-                         **(synth_options() if case.condition == "realistic" else {}))
+        # ideal sensors too see the realistic references (the knee that is not a perfect hinge)
+        ref = synthesize(case.source, model, duration_s=duration, seed=case.seed, **synth_options())
         time_s, reference, rate = ref.time_s, ref.reference, ref.sampling_rate_hz
     if case.condition == "ideal":
         sim = SimulationSettings(sigma_dist_m=case.sigma_dist_m, imu_noise="none", seed=case.seed)

@@ -251,3 +251,37 @@ def test_stream_and_chunks_equal_batch_where_the_speed_veto_fires(template_model
         run_causal_chunked(tmp_path / "t", template_model, settings, tmp_path / "chunked.csv", chunk_rows=chunk_rows)
         h, got = read_csv(tmp_path / "chunked.csv")
         assert h == header and np.nanmax(np.abs(got - expected)) <= 1e-6, chunk_rows
+
+
+def test_the_gate_cannot_lock_out_correct_distances(template_model):
+    """A confident, wrong prior (the left ankle moved by 0.3 m with P = 1e-6 I, a tiny process noise
+    keeping it confident) makes every exact distance an outlier to the chi² gate: without
+    re-acquisition they stay refused and the knee stays wrong; with the default re-acquisition the
+    distance is taken back after 5 refusals and the knee ends as good as with no gate (issue 10)."""
+    from ckf_pin.angles import joint_angles_rad
+    from ckf_pin.estimator import build_filter, pack_geometry, poses_from_states, prepare_trial
+
+    trial = _walk(template_model, seconds=8.0, sigma_dist_m=0.0, imu_noise="none")
+    truth = joint_angles_rad(trial.reference.rotations_world)["left_knee_flexion"]
+
+    def run(**kw):
+        settings = EstimatorSettings(mode="causal", sigma2_acc=1e-3, **kw)
+        prepared = prepare_trial(trial, template_model, settings)
+        kf = build_filter(settings, prepared.start, 100.0, 0.0)
+        geo, pre, dist = pack_geometry(prepared.geometry), prepared.pre, prepared.distances_m
+        parts = [kf.run(pre.free_acceleration[:200], pre.foot_stationary[:200], dist[:200], geo[:200])[0]]
+        kf.x[3:6] += np.array([0.3, 0.0, 0.0])
+        kf.P[:, :] = 1e-6 * np.eye(18)
+        parts.append(kf.run(pre.free_acceleration[200:], pre.foot_stationary[200:], dist[200:], geo[200:])[0])
+        pose = poses_from_states(np.concatenate(parts), pre.rotations, prepared.geometry, pre.foot_stationary,
+                                 {s: template_model.knee_axis_thigh(s) for s in ("left", "right")})
+        err = np.rad2deg(joint_angles_rad(pose.rotations_world)["left_knee_flexion"] - truth)[300:]
+        return float(np.sqrt(np.mean(err ** 2))), kf.counters_dict()
+
+    no_gate, _ = run(gate_distances=False)
+    locked, locked_counts = run(gate_reacquire_samples=0)
+    default, counts = run()
+    # measured: no gate 1.06 deg; locked out 31.1 deg, 348 refusals; default 0.75 deg, 5 refusals, 1 re-acquisition
+    assert locked > 20.0 and locked_counts["distances_rejected_gate"] > 300
+    assert counts["gate_reacquisitions"] >= 1 and counts["distances_rejected_gate"] <= 10
+    assert default <= no_gate + 0.2
