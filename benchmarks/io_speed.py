@@ -7,7 +7,9 @@ Usage::
 * **speed**: ``ckf-pin run`` as a subprocess (interpreter start, imports,
   reading, filtering, writing), wall time, best of 2 after a warm-up run that
   fills numba's cache, on a 4-minute 100 Hz synthetic walk (24,000 frames)
-  written as CSV and as Parquet; smoothed (default) and ``--causal``.
+  written as CSV and as Parquet; smoothed (default) and ``--causal``; each with
+  the ahead-of-time kernels (``ckf-pin build-kernels``, built first if missing)
+  and with numba's JIT (``CKF_PIN_KERNELS=jit``).
 * **memory** (``--long``): peak RSS of ``ckf-pin run`` on 1-hour and 10-hour
   trials made by tiling a 5-minute synthetic walk (written chunk by chunk with
   :class:`ckf_pin.tableio.TableWriter`): causal for both, smoothed for 1 hour.
@@ -33,6 +35,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+
+from ckf_pin import kernels
 
 REPO = Path(__file__).resolve().parents[1]
 RSS_WRAPPER = ("import resource, subprocess, sys, time\nt0 = time.perf_counter()\n"
@@ -120,6 +124,16 @@ def run_cmd(trial: Path, output: Path, causal: bool, baseline: bool = False) -> 
             + ([] if baseline else ["--force"]))
 
 
+def ensure_build() -> str:
+    """The ahead-of-time kernels of this source, built first if missing (what ``ckf-pin run`` then uses)."""
+    kernels.reset()
+    if kernels._load() is None:
+        from ckf_pin.kernel_build import build_kernels
+
+        build_kernels()
+    return kernels.aot_status()
+
+
 def best(cmd: list[str], env: dict | None = None, repeat: int = 2) -> tuple[float, float]:
     measure(cmd, env)  # warm-up: numba's cache, the page cache
     runs = [measure(cmd, env) for _ in range(repeat)]
@@ -141,11 +155,14 @@ def main() -> None:
         frames = int(round(args.seconds * 100))
         lines.append(f"trial: {frames} frames ({args.seconds:g} s at 100 Hz), `ckf-pin run` as a subprocess, "
                      "wall time best of 2 after a warm-up run")
+        lines.append(f"kernels: {ensure_build()}; 'numba JIT' rows: the same with {kernels.ENV_MODE}=jit")
+        jit_env = dict(os.environ, **{kernels.ENV_MODE: "jit"})
         for fmt, path in trials.items():
             for causal in (False, True):
-                wall, rss = best(run_cmd(path, tmp / f"e.{fmt}", causal))
-                key = f"current {fmt} {'causal' if causal else 'smoothed'}"
-                results[key] = {"wall_s": wall, "frames_per_s": frames / wall, "peak_rss_mib": rss}
+                for label, env in (("", None), (" numba JIT", jit_env)):
+                    wall, rss = best(run_cmd(path, tmp / f"e.{fmt}", causal), env)
+                    key = f"current {fmt} {'causal' if causal else 'smoothed'}{label}"
+                    results[key] = {"wall_s": wall, "frames_per_s": frames / wall, "peak_rss_mib": rss}
         with baseline_env(args.baseline) as env:
             wall, rss = best(run_cmd(trials["csv"], tmp / "b.csv", False, baseline=True), env)
             results[f"{args.baseline} csv causal (its only mode)"] = {"wall_s": wall, "frames_per_s": frames / wall,
@@ -169,6 +186,10 @@ def main() -> None:
     for key, r in results.items():
         lines.append(f"{key:42s} {r['frames_per_s']:8.0f} frames/s ({r['wall_s']:6.1f} s)  "
                      f"peak RSS {r['peak_rss_mib']:6.0f} MiB")
+    for fmt, target in (("csv", 25000.0), ("parquet", 40000.0)):  # issue 12, the causal run
+        got = results[f"current {fmt} causal"]["frames_per_s"]
+        lines.append(f"{'PASS' if got >= target else 'FAIL'}  causal `ckf-pin run` from {fmt}: {got:.0f} frames/s "
+                     f"(target >= {target:.0f})")
     lines.append("machine: 2 cores, shared with other work during the run (numbers are indicative)")
     text = "\n".join(lines) + "\n"
     print(text)

@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 from typing import Literal, NamedTuple, get_args
 
 import numpy as np
-from numba import njit
 
+from .kernels import kernel
 from .leg import (
     ROOT_TOLERANCE_RAD,
     dot3,
@@ -322,7 +322,7 @@ def counters_dict(counters: np.ndarray) -> dict[str, int]:
 
 
 # --------------------------------------------------------------------------- small dense algebra
-@njit(cache=True)
+@kernel
 def _cholesky(a: np.ndarray, m: int, out: np.ndarray) -> bool:
     """Lower Cholesky factor of a[:m, :m] into out[:m, :m]; False if not positive definite."""
     for j in range(m):
@@ -340,7 +340,7 @@ def _cholesky(a: np.ndarray, m: int, out: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@kernel
 def _cholesky_solve_rows(chol: np.ndarray, m: int, b: np.ndarray) -> None:
     """Solve (L Lᵀ) Y = B in place for B of shape (m, n) (every column at once)."""
     n = b.shape[1]
@@ -362,7 +362,7 @@ def _cholesky_solve_rows(chol: np.ndarray, m: int, b: np.ndarray) -> None:
             b[i, c] *= inv
 
 
-@njit(cache=True)
+@kernel
 def _cholesky_solve(chol: np.ndarray, m: int, b: np.ndarray) -> None:
     """Solve (L Lᵀ) y = b in place for one right-hand side of length m."""
     for i in range(m):
@@ -378,7 +378,7 @@ def _cholesky_solve(chol: np.ndarray, m: int, b: np.ndarray) -> None:
 
 
 # --------------------------------------------------------------------------- 1. predict
-@njit(cache=True)
+@kernel
 def predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, dt: float, sigma2_acc: float) -> None:
     """Constant-acceleration prediction (spec 3) in place, driven by u = [u_MP, u_LA, u_RA] (m/s²)."""
     half_dt2 = 0.5 * dt * dt
@@ -399,7 +399,7 @@ def predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, dt: float, sigma2_acc: 
 
 
 # --------------------------------------------------------------------------- 2. measurement rows
-@njit(cache=True)
+@kernel
 def _add_row(ws: Workspace, n: int, i0: int, c0: float, i1: int, c1: float, i2: int, c2: float, nnz: int,
              y: float, r: float) -> int:
     ws.row_index[n, 0], ws.row_index[n, 1], ws.row_index[n, 2] = i0, i1, i2
@@ -410,7 +410,7 @@ def _add_row(ws: Workspace, n: int, i0: int, c0: float, i1: int, c1: float, i2: 
     return n + 1
 
 
-@njit(cache=True)
+@kernel
 def _zupt_chi2(ws: Workspace, x: np.ndarray, P: np.ndarray, leg: int, r: float) -> float:
     """Mahalanobis² of the prior ankle velocity against zero (3 dof)."""
     v0 = 12 + 3 * leg
@@ -428,7 +428,7 @@ def _zupt_chi2(ws: Workspace, x: np.ndarray, P: np.ndarray, leg: int, r: float) 
     return ws.z[0] * ws.step[0] + ws.z[1] * ws.step[1] + ws.z[2] * ws.step[2]
 
 
-@njit(cache=True)
+@kernel
 def measurement_rows(ws: Workspace, st: CoreSettings, x: np.ndarray, P: np.ndarray, foot_stationary: np.ndarray,
                      floor_z: float, pelvis_z0: float, counters: np.ndarray) -> int:
     """ZUPT and floor rows of stationary feet and CKF-3IMU's pelvis rows (spec 4); returns the row count.
@@ -453,7 +453,7 @@ def measurement_rows(ws: Workspace, st: CoreSettings, x: np.ndarray, P: np.ndarr
 
 
 # --------------------------------------------------------------------------- 3. distance pseudo-measurement
-@njit(cache=True)
+@kernel
 def distance_variance(g: np.ndarray, knee_rad: float, st: CoreSettings) -> float:
     """Noise (m² per axis) of a leg's distance pseudo-measurement at this knee angle (FilterSettings)."""
     if st.distance_noise == NOISE_PAPER:
@@ -468,7 +468,7 @@ def distance_variance(g: np.ndarray, knee_rad: float, st: CoreSettings) -> float
     return min(max(sigma_tau ** 2 + st.distance_model_error_m ** 2, 1e-4), st.r_distance_paper)
 
 
-@njit(cache=True)
+@kernel
 def _innovation_chi2(ws: Workspace, x: np.ndarray, P: np.ndarray, leg: int, y: np.ndarray, r: float) -> float:
     """Mahalanobis² of the 3-row innovation y - (p_A - p_MP) under the prior."""
     a0 = 3 + 3 * leg
@@ -488,7 +488,7 @@ def _innovation_chi2(ws: Workspace, x: np.ndarray, P: np.ndarray, leg: int, y: n
     return v[0] * w[0] + v[1] * w[1] + v[2] * w[2]
 
 
-@njit(cache=True)
+@kernel
 def _anisotropic_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, g: np.ndarray, leg: int, theta: float,
                       st: CoreSettings, gate: bool = True) -> int:
     """Rows of tau(theta) in the basis (along d tau / d theta, two across); -1 if the gate refuses them."""
@@ -559,7 +559,7 @@ def _anisotropic_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, g: np
     return n
 
 
-@njit(cache=True)
+@kernel
 def _range_chi2(x: np.ndarray, P: np.ndarray, leg: int, d: float, r: float) -> tuple[float, float]:
     """(predicted |p_A - p_MP| (m), Mahalanobis² of the range innovation) under the prior."""
     a0 = 3 + 3 * leg
@@ -578,7 +578,7 @@ def _range_chi2(x: np.ndarray, P: np.ndarray, leg: int, d: float, r: float) -> t
     return dist, (d - dist) * (d - dist) / s
 
 
-@njit(cache=True)
+@kernel
 def _range_row(ws: Workspace, n: int, x: np.ndarray, leg: int, d: float, r: float) -> int:
     """The row ``|p_A - p_MP| = d`` linearised at x: ``-u`` on p_MP, ``+u`` on p_A (u the unit vector)."""
     a0 = 3 + 3 * leg
@@ -596,7 +596,7 @@ def _range_row(ws: Workspace, n: int, x: np.ndarray, leg: int, d: float, r: floa
     return n + 1
 
 
-@njit(cache=True)
+@kernel
 def _reacquire(ws: Workspace, P: np.ndarray, leg: int, st: CoreSettings, counters: np.ndarray) -> bool:
     """After too many consecutive gate rejections, inflate the ankle's position variance and accept."""
     ws.rejected_streak[leg] += 1
@@ -611,7 +611,7 @@ def _reacquire(ws: Workspace, P: np.ndarray, leg: int, st: CoreSettings, counter
     return True
 
 
-@njit(cache=True)
+@kernel
 def distance_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, distances: np.ndarray, geo_k: np.ndarray,
                   knee_limits: np.ndarray, st: CoreSettings, counters: np.ndarray) -> int:
     """Rows of the measured distances, per leg (``distance_model``); returns the row count.
@@ -676,7 +676,7 @@ def distance_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, distances
 
 
 # --------------------------------------------------------------------------- 4. update
-@njit(cache=True)
+@kernel
 def _scalar_update(x: np.ndarray, P: np.ndarray, ph: np.ndarray, idx: np.ndarray, coef: np.ndarray, nnz: int,
                    y: float, r: float, update_state: bool) -> None:
     """One scalar row h (``coef`` at ``idx``) with measurement y and noise r: x (optionally) and P."""
@@ -702,7 +702,7 @@ def _scalar_update(x: np.ndarray, P: np.ndarray, ph: np.ndarray, idx: np.ndarray
             P[a, b] -= pa * ph[b]
 
 
-@njit(cache=True)
+@kernel
 def _limiter_update(P: np.ndarray, ph: np.ndarray, i: int, r: float) -> None:
     """P update of the limiter row "position i = 0" with noise r (m²)."""
     for a in range(N_STATE):
@@ -714,7 +714,7 @@ def _limiter_update(P: np.ndarray, ph: np.ndarray, i: int, r: float) -> None:
             P[a, b] -= pa * ph[b]
 
 
-@njit(cache=True)
+@kernel
 def update(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, st: CoreSettings) -> None:
     """Measurement update (spec 4) with the covariance limiter, in place.
 
@@ -729,7 +729,7 @@ def update(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, st: CoreSettings
 
 
 # --------------------------------------------------------------------------- 5. covariance check
-@njit(cache=True)
+@kernel
 def check_covariance(ws: Workspace, P: np.ndarray, st: CoreSettings, counters: np.ndarray) -> None:
     """Mirror P's upper triangle; reset P to p0 I (counted) when non-finite or its position block is not PD."""
     finite = True
@@ -747,7 +747,7 @@ def check_covariance(ws: Workspace, P: np.ndarray, st: CoreSettings, counters: n
 
 
 # --------------------------------------------------------------------------- 6. constraints
-@njit(cache=True)
+@kernel
 def _add_constraint(ws: Workspace, m: int, leg: int, a0: float, a1: float, a2: float, r: float) -> int:
     ws.con_leg[m] = leg
     ws.con_a[m, 0], ws.con_a[m, 1], ws.con_a[m, 2] = a0, a1, a2
@@ -755,7 +755,7 @@ def _add_constraint(ws: Workspace, m: int, leg: int, a0: float, a1: float, a2: f
     return m + 1
 
 
-@njit(cache=True)
+@kernel
 def constraint_rows(ws: Workspace, x: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray,
                     counters: np.ndarray) -> int:
     """Rows of spec 5 at x: thigh length, hinge, and active knee-range rows; returns the row count.
@@ -789,7 +789,7 @@ def constraint_rows(ws: Workspace, x: np.ndarray, geo_k: np.ndarray, knee_limits
     return m
 
 
-@njit(cache=True)
+@kernel
 def _constraint_products(ws: Workspace, m: int, p_rows: np.ndarray) -> None:
     """ws.dp = D P (m x 18) and ws.dpd = D P Dᵀ from rows 0..8 of a symmetric P."""
     for j in range(m):
@@ -809,7 +809,7 @@ def _constraint_products(ws: Workspace, m: int, p_rows: np.ndarray) -> None:
             ws.dpd[j, k] = v
 
 
-@njit(cache=True)
+@kernel
 def _solve_and_step(ws: Workspace, m: int, scale: float) -> bool:
     """z = (scale D P Dᵀ)⁻¹ r, step = (D P)ᵀ z; False if D P Dᵀ is singular."""
     a = ws.small
@@ -830,7 +830,7 @@ def _solve_and_step(ws: Workspace, m: int, scale: float) -> bool:
     return True
 
 
-@njit(cache=True)
+@kernel
 def _step_too_large(ws: Workspace, st: CoreSettings) -> bool:
     for i in range(9):
         if abs(ws.step[i]) > st.max_constraint_step_m:
@@ -838,7 +838,7 @@ def _step_too_large(ws: Workspace, st: CoreSettings) -> bool:
     return False
 
 
-@njit(cache=True)
+@kernel
 def _scale_step(ws: Workspace, st: CoreSettings) -> None:
     """Scale the step so that no position moves by more than ``max_constraint_step_m``."""
     biggest = 0.0
@@ -849,7 +849,7 @@ def _scale_step(ws: Workspace, st: CoreSettings) -> None:
         ws.step[c] *= f
 
 
-@njit(cache=True)
+@kernel
 def _limit_step(ws: Workspace, st: CoreSettings, counters: np.ndarray, last: bool) -> int:
     """The step guard: 0 the step is within it; 1 it was scaled down to it; -1 refused (a failure, counted).
 
@@ -864,7 +864,7 @@ def _limit_step(ws: Workspace, st: CoreSettings, counters: np.ndarray, last: boo
     return 1
 
 
-@njit(cache=True)
+@kernel
 def _sckf_should_stop(ws: Workspace, m: int) -> bool:
     """De Geeter's test: stop when no row has max_k(D_jk² P_kk) / (D_j P D_jᵀ) < 100."""
     for j in range(m):
@@ -881,7 +881,7 @@ def _sckf_should_stop(ws: Workspace, m: int) -> bool:
     return True
 
 
-@njit(cache=True)
+@kernel
 def knee_upper_limits(ws: Workspace, x: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray,
                       st: CoreSettings) -> None:
     """Upper knee limit of this sample's constraint update: the model's, or the paper's cap (spec 5.3)."""
@@ -895,7 +895,7 @@ def knee_upper_limits(ws: Workspace, x: np.ndarray, geo_k: np.ndarray, knee_limi
         ws.knee_upper[leg] = upper
 
 
-@njit(cache=True)
+@kernel
 def constrain(ws: Workspace, x: np.ndarray, P: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray,
               st: CoreSettings, counters: np.ndarray) -> None:
     """Constraint update of spec 5: x is replaced by the constrained state; P (P⁺) is left as is."""
@@ -955,7 +955,7 @@ def constrain(ws: Workspace, x: np.ndarray, P: np.ndarray, geo_k: np.ndarray, kn
 
 
 # --------------------------------------------------------------------------- the step and the run
-@njit(cache=True)
+@kernel
 def filter_step(k: int, x: np.ndarray, P: np.ndarray, u: np.ndarray, foot_stationary: np.ndarray,
                 distances: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray, st: CoreSettings, dt: float,
                 floor_z: float, pelvis_z0: float, ws: Workspace, counters: np.ndarray, x_prior: np.ndarray,
@@ -990,7 +990,7 @@ def filter_step(k: int, x: np.ndarray, P: np.ndarray, u: np.ndarray, foot_statio
     return True
 
 
-@njit(cache=True)
+@kernel
 def run_filter(k0: int, k1: int, x: np.ndarray, P: np.ndarray, u: np.ndarray, foot_stationary: np.ndarray,
                distances: np.ndarray, geo: np.ndarray, knee_limits: np.ndarray, st: CoreSettings, dt: float,
                floor_z: float, pelvis_z0: float, ws: Workspace, counters: np.ndarray, states: np.ndarray,

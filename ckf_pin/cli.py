@@ -921,6 +921,7 @@ SUMMARIES: dict[str, str] = {
     "import-mocap": "Import skeleton motion capture (BVH, ASF/AMC) as a trial's reference, with a subject URDF",
     "calibrate-sensors": "Calibrate the IMUs' sensor-to-segment mountings from a standing and a functional trial",
     "batch": "Estimate every recorded trial below a folder, in parallel, resumable, with a summary CSV",
+    "build-kernels": "Compile the filter ahead of time for this installation (runs then skip numba's start-up)",
 }
 """One line per sub-command for ``ckf-pin --help`` (without building, and importing for, every sub-command)."""
 
@@ -1082,6 +1083,41 @@ def _batch_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a dask.distributed scheduler address")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run_batch)
+
+
+@command("build-kernels")
+def _build_kernels_parser(p: argparse.ArgumentParser) -> None:
+    p.description = ("Compile the filter's numba kernels ahead of time for this installation, so that runs "
+                     "need not import numba (about 0.9 s less per run; results are identical). Without a build "
+                     "numba compiles on first use, as before; a build for an older source is never used. Needs a "
+                     "C compiler.")
+    p.add_argument("--status", action="store_true", help="only say which build this installation would use")
+    p.add_argument("--dir", default=None, metavar="DIR",
+                   help="where to keep builds (default: $CKF_PIN_KERNEL_DIR, else the package's __pycache__/aot "
+                        "if writable, else the user's cache)")
+    p.set_defaults(func=_run_build_kernels)
+
+
+def _run_build_kernels(args: argparse.Namespace) -> int:
+    import os
+
+    from . import kernels
+
+    if args.dir is not None:
+        os.environ[kernels.ENV_DIR] = args.dir
+    if args.status:
+        print(kernels.aot_status())
+        return 0
+    from .kernel_build import build_kernels
+
+    try:
+        manifest = build_kernels()
+    except RuntimeError as exc:
+        print(f"ckf-pin build-kernels: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {manifest}")
+    print(kernels.aot_status())
+    return 0
 
 
 def _run_batch(args: argparse.Namespace) -> int:

@@ -30,7 +30,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from .kernels import kernel
 
 ROOT_TOLERANCE_RAD = float(np.deg2rad(5.0))
 """Tolerance outside the knee range within which a root of spec 4.1 still counts as inside."""
@@ -39,13 +40,13 @@ H, V0, S, A = 0, 1, 2, 3
 
 
 # --------------------------------------------------------------------------- 3-vector helpers
-@njit(cache=True)
+@kernel
 def dot3(a: np.ndarray, b: np.ndarray) -> float:
     """Dot product of two 3-vectors."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(cache=True)
+@kernel
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of two 3-vectors."""
     out = np.empty(3)
@@ -55,21 +56,21 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@kernel
 def rotate3(axis: np.ndarray, angle: float, v: np.ndarray) -> np.ndarray:
     """Rodrigues rotation of v about the unit axis by angle (rad)."""
     c, s = math.cos(angle), math.sin(angle)
     return v * c + cross3(axis, v) * s + axis * (dot3(axis, v) * (1.0 - c))
 
 
-@njit(cache=True)
+@kernel
 def wrap_angle(angle: float) -> float:
     """Angle wrapped into (-pi, pi], rad."""
     return math.atan2(math.sin(angle), math.cos(angle))
 
 
 # --------------------------------------------------------------------------- tau(theta)
-@njit(cache=True)
+@kernel
 def pelvis_to_ankle_into(g: np.ndarray, knee_flexion_rad: float, out: np.ndarray) -> None:
     """tau(theta) (world, m) written into out: h + Rot(a, -theta) v0 + s, without temporaries."""
     c, s = math.cos(-knee_flexion_rad), math.sin(-knee_flexion_rad)
@@ -80,7 +81,7 @@ def pelvis_to_ankle_into(g: np.ndarray, knee_flexion_rad: float, out: np.ndarray
         out[i] = g[H, i] + (g[V0, i] * c + axv * s + g[A, i] * (adv * (1.0 - c))) + g[S, i]
 
 
-@njit(cache=True)
+@kernel
 def pelvis_to_ankle(g: np.ndarray, knee_flexion_rad: float) -> np.ndarray:
     """tau(theta): mid-pelvis to ankle joint centre, world, m."""
     out = np.empty(3)
@@ -88,13 +89,13 @@ def pelvis_to_ankle(g: np.ndarray, knee_flexion_rad: float) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@kernel
 def pelvis_to_ankle_derivative(g: np.ndarray, knee_flexion_rad: float) -> np.ndarray:
     """d tau / d theta, m/rad."""
     return -cross3(g[A], rotate3(g[A], -knee_flexion_rad, g[V0]))
 
 
-@njit(cache=True)
+@kernel
 def _harmonic_dots(g: np.ndarray) -> tuple[float, float, float, float]:
     """c.c, w_c.w_c, c.w_c and c.w_s of ``tau(theta) = c + cos(theta) w_c + sin(theta) w_s``.
 
@@ -115,20 +116,20 @@ def _harmonic_dots(g: np.ndarray) -> tuple[float, float, float, float]:
     return cc, wcwc, cwc, cws
 
 
-@njit(cache=True)
+@kernel
 def max_reach(g: np.ndarray) -> float:
     """Largest pelvis-ankle distance the leg can reach (any knee angle), m."""
     cc, wcwc, _, _ = _harmonic_dots(g)
     return math.sqrt(cc + wcwc + 2.0 * math.sqrt(cc) * math.sqrt(wcwc))
 
 
-@njit(cache=True)
+@kernel
 def _distance_terms(g: np.ndarray, distance_m: float) -> tuple[float, float, float]:
     cc, wcwc, cwc, cws = _harmonic_dots(g)
     return 2.0 * cwc, 2.0 * cws, distance_m * distance_m - cc - wcwc
 
 
-@njit(cache=True)
+@kernel
 def knee_roots(g: np.ndarray, distance_m: float) -> tuple[float, float, bool]:
     """Both knee angles that give a pelvis-ankle distance (spec 4.1), over the full circle.
 
@@ -150,7 +151,7 @@ def knee_roots(g: np.ndarray, distance_m: float) -> tuple[float, float, bool]:
     return wrap_angle(phi + half), wrap_angle(phi - half), abs(ratio) > 1.0
 
 
-@njit(cache=True)
+@kernel
 def knee_roots_paper(g: np.ndarray, distance_m: float) -> tuple[float, float, bool]:
     """The paper's solution: theta = acos(|cos theta|), folded into [0, 90] deg; (root+, root-, clamped)."""
     alpha, beta, gamma = _distance_terms(g, distance_m)
@@ -162,7 +163,7 @@ def knee_roots_paper(g: np.ndarray, distance_m: float) -> tuple[float, float, bo
     return (math.acos(min(max(abs(cos_p), 0.0), 1.0)), math.acos(min(max(abs(cos_m), 0.0), 1.0)), disc < 0.0)
 
 
-@njit(cache=True)
+@kernel
 def knee_from_distance(g: np.ndarray, distance_m: float, predicted_knee_rad: float, lower_rad: float,
                        upper_rad: float, paper_fold: bool, root_tolerance_rad: float) -> float:
     """The knee-angle pseudo-measurement of spec 4.1, rad.
@@ -191,7 +192,7 @@ def knee_from_distance(g: np.ndarray, distance_m: float, predicted_knee_rad: flo
 
 
 # --------------------------------------------------------------------------- constraints (spec 5)
-@njit(cache=True)
+@kernel
 def thigh_vector(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> np.ndarray:
     """f(x): knee-to-hip vector implied by the state positions, world, m."""
     out = np.empty(3)
@@ -200,7 +201,7 @@ def thigh_vector(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> np
     return out
 
 
-@njit(cache=True)
+@kernel
 def _angle_terms(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> tuple[float, float]:
     """(a x v0) . u and v0_perp . u for u = -f (the knee-to-hip vector reversed), without temporaries."""
     adv = g[A, 0] * g[V0, 0] + g[A, 1] * g[V0, 1] + g[A, 2] * g[V0, 2]
@@ -213,14 +214,14 @@ def _angle_terms(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> tu
     return y, x
 
 
-@njit(cache=True)
+@kernel
 def knee_angle(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> float:
     """Knee flexion implied by the state positions, rad."""
     y, x = _angle_terms(g, mid_pelvis, ankle)
     return -math.atan2(y, x)
 
 
-@njit(cache=True)
+@kernel
 def knee_angle_gradient_into(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray, out: np.ndarray) -> None:
     """d theta / d p_MP (rad/m) written into out (d theta / d p_A is its negative)."""
     y, x = _angle_terms(g, mid_pelvis, ankle)
@@ -232,7 +233,7 @@ def knee_angle_gradient_into(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.nd
         out[i] = (x * (g[A, j] * g[V0, k] - g[A, k] * g[V0, j]) - y * (g[V0, i] - g[A, i] * adv)) * inv
 
 
-@njit(cache=True)
+@kernel
 def knee_angle_gradient(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> np.ndarray:
     """d theta / d p_MP, rad/m (d theta / d p_A is its negative)."""
     out = np.empty(3)
@@ -240,7 +241,7 @@ def knee_angle_gradient(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray
     return out
 
 
-@njit(cache=True)
+@kernel
 def hinge_residual(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> float:
     """a . f + a . v0, m: zero when the thigh is perpendicular to the knee axis like the model's."""
     v = 0.0
@@ -250,7 +251,7 @@ def hinge_residual(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> 
 
 
 # --------------------------------------------------------------------------- many samples
-@njit(cache=True)
+@kernel
 def _tau_many(geo: np.ndarray, theta: np.ndarray, derivative: bool) -> np.ndarray:
     out = np.empty((len(geo), 3))
     for k in range(len(geo)):
@@ -258,7 +259,7 @@ def _tau_many(geo: np.ndarray, theta: np.ndarray, derivative: bool) -> np.ndarra
     return out
 
 
-@njit(cache=True)
+@kernel
 def _roots_many(geo: np.ndarray, d: np.ndarray, paper: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     n = len(geo)
     r1, r2, clamped = np.empty(n), np.empty(n), np.empty(n, np.bool_)
@@ -267,7 +268,7 @@ def _roots_many(geo: np.ndarray, d: np.ndarray, paper: bool) -> tuple[np.ndarray
     return r1, r2, clamped
 
 
-@njit(cache=True)
+@kernel
 def _positions_many(geo: np.ndarray, mp: np.ndarray, pa: np.ndarray, what: int) -> np.ndarray:
     n = len(geo)
     out = np.empty((n, 3)) if what in (0, 3) else np.empty((n, 1))

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from .conventions import GRAVITY_WORLD, SENSORS
+from .kernels import kernel
 from .model import SubjectModel
 
 STEP_WINDOW_S = 0.25
@@ -96,7 +96,7 @@ def lever_arm_acceleration(rotation_segment: np.ndarray, gyr_segment: np.ndarray
     return np.einsum("nij,nj->ni", rotation_segment, rel)
 
 
-@njit(cache=True)
+@kernel
 def window_variance(values: np.ndarray, lo: int, hi: int) -> float:
     """Variance of values[lo:hi] (two-pass; the same arithmetic for a whole trial and for a stream)."""
     cnt = hi - lo
@@ -173,7 +173,7 @@ def step_context(rate_hz: float, detection: StepDetection) -> int:
     return half + detection.min_run_samples - 1 + veto
 
 
-@njit(cache=True)
+@kernel
 def speed_veto_step(state: np.ndarray, raw: bool, quiet: bool, acc: np.ndarray, dt: float, speed_max: float,
                     horizon: int) -> bool:
     """One sample of the speed veto: ``state`` = [vx, vy, vz, samples since the last quiet sample].
@@ -192,7 +192,7 @@ def speed_veto_step(state: np.ndarray, raw: bool, quiet: bool, acc: np.ndarray, 
     return raw
 
 
-@njit(cache=True)
+@kernel
 def _speed_veto(raw: np.ndarray, acc: np.ndarray, acc_norm: np.ndarray, half: int, dt: float, speed_max: float,
                 horizon: int) -> np.ndarray:
     n = len(raw)
@@ -204,7 +204,7 @@ def _speed_veto(raw: np.ndarray, acc: np.ndarray, acc_norm: np.ndarray, half: in
     return out
 
 
-@njit(cache=True)
+@kernel
 def window_max(values: np.ndarray, lo: int, hi: int) -> float:
     """Largest of values[lo:hi]."""
     out = -np.inf
@@ -213,7 +213,7 @@ def window_max(values: np.ndarray, lo: int, hi: int) -> float:
     return out
 
 
-@njit(cache=True)
+@kernel
 def window_mean(values: np.ndarray, lo: int, hi: int) -> float:
     """Mean of values[lo:hi]."""
     acc = 0.0
@@ -222,7 +222,7 @@ def window_mean(values: np.ndarray, lo: int, hi: int) -> float:
     return acc / (hi - lo)
 
 
-@njit(cache=True)
+@kernel
 def raw_stationary(acc_norm: np.ndarray, gyr_norm: np.ndarray, lo: int, hi: int, variance_threshold: float,
                    gyro_max: float, acc_mean_max: float) -> bool:
     """The raw stationary test of one sample over values[lo:hi] (its centred window)."""
@@ -233,7 +233,7 @@ def raw_stationary(acc_norm: np.ndarray, gyr_norm: np.ndarray, lo: int, hi: int,
     return not (acc_mean_max < np.inf and not window_mean(acc_norm, lo, hi) < acc_mean_max)
 
 
-@njit(cache=True)
+@kernel
 def _raw_flags(acc_norm: np.ndarray, gyr_norm: np.ndarray, half: int, variance_threshold: float,
                gyro_max: float, acc_mean_max: float) -> np.ndarray:
     n = len(acc_norm)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from .ckf import (
     N_STATE,
@@ -42,12 +41,13 @@ from .ckf import (
     new_workspace,
     run_filter,
 )
+from .kernels import kernel
 
 DEFAULT_WINDOW = 6000
 """Samples per recomputed window (60 s at 100 Hz: 62 MB of priors and posteriors)."""
 
 
-@njit(cache=True)
+@kernel
 def rts_window(k0: int, k1: int, states: np.ndarray, P_post: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray,
                x_prior_next: np.ndarray, P_prior_next: np.ndarray, smoothed_next: np.ndarray, has_next: bool,
                dt: float, geo: np.ndarray, knee_limits: np.ndarray, st: CoreSettings, ws: Workspace,
@@ -142,7 +142,7 @@ def smooth(kf: ConstrainedKalmanFilter, u: np.ndarray, foot_stationary: np.ndarr
             checkpoints.append((kf.x.copy(), kf.P.copy(), kf.workspace.rejected_streak.copy()))
             done = run_filter(k0, k1, kf.x, kf.P, u, flags, dist, geo, kf.knee_limits_rad, kf.core, kf.dt,
                               kf.floor_z, kf.pelvis_z0, kf.workspace, kf.counters, states, pdiag, empty_x, empty_p,
-                              empty_x, empty_p)
+                              empty_x, empty_p, 0)
             if done != k1:
                 raise FloatingPointError(f"state became non-finite at sample {done}")
             bar.update(k1 - k0)
@@ -164,7 +164,7 @@ def smooth(kf: ConstrainedKalmanFilter, u: np.ndarray, foot_stationary: np.ndarr
             rws.rejected_streak[:] = streak
             # the recomputation is bitwise the first pass, so it may write the same states again
             run_filter(k0, k1, x, P, u, flags, dist, geo, kf.knee_limits_rad, kf.core, kf.dt, kf.floor_z, kf.pelvis_z0,
-                       rws, scratch, states, pdiag, x_prior, P_prior, x_post, P_post)
+                       rws, scratch, states, pdiag, x_prior, P_prior, x_post, P_post, 0)
             has_next = k1 < n
             rts_window(k0, k1, states, P_post, x_prior, P_prior, x_prior_next, P_prior_next,
                        smoothed[k1] if has_next else np.zeros(N_STATE), has_next, kf.dt, geo, kf.knee_limits_rad,

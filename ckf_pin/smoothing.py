@@ -5,7 +5,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
+
+from .kernels import kernel
 
 if TYPE_CHECKING:
     from scipy.spatial.transform import Rotation
@@ -33,7 +34,7 @@ def butterworth2(cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarr
     return b, a
 
 
-@njit(cache=True)
+@kernel
 def _iir2(b: np.ndarray, a: np.ndarray, x: np.ndarray, zi: np.ndarray) -> np.ndarray:  # pragma: no cover
     """Direct form II transposed 2nd-order IIR along axis 0 of (N, M), state ``zi * x[0]``."""
     n, m = x.shape
