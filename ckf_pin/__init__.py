@@ -18,6 +18,21 @@ if TYPE_CHECKING:
 
 __version__ = "0.1.0"
 
+
+def _source_checkout_subpackages() -> None:
+    """In a source checkout (Python started in the clone), find ``ckf_pin.calibration``, ``.viz``, ``.urdf``
+    and ``.examples`` in the top-level folders the installed package maps them from (pyproject.toml)."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    pyproject = root / "pyproject.toml"
+    if ((root / "calibration" / "__init__.py").is_file() and pyproject.is_file()
+            and 'name = "ckf-pin"' in pyproject.read_text(errors="replace") and str(root) not in __path__):
+        __path__.append(str(root))
+
+
+_source_checkout_subpackages()
+
 __all__ = ["BodyPose", "CkfPinError", "InputError", "ModelError", "SubjectModel", "__version__"]
 
 _LAZY = {"BodyPose": "model", "SubjectModel": "model"}

@@ -68,7 +68,8 @@ class BatchSettings:
     mode : str
         ``"smoothed"`` (default) or ``"causal"``.
     init : str
-        ``"reference"`` or ``"standing"``.
+        ``"auto"`` (``"reference"`` for a trial with a reference, else ``"standing"``), ``"reference"`` or
+        ``"standing"``.
     paper : bool
         The paper's behaviour for every "ours" choice.
     sigma_dist_m : float or None
@@ -79,17 +80,21 @@ class BatchSettings:
 
     algorithm: str = "ckf-3imu+d"
     mode: str = "smoothed"
-    init: str = "reference"
+    init: str = "auto"
     paper: bool = False
     sigma_dist_m: float | None = None
     model: str | None = None
 
-    def estimator_settings(self):
-        """The validated :class:`~ckf_pin.estimator.EstimatorSettings` (raises InputError on a bad value)."""
-        from .estimator import EstimatorSettings
+    def estimator_settings(self, has_reference: bool = True):
+        """The validated :class:`~ckf_pin.estimator.EstimatorSettings` (raises InputError on a bad value).
+
+        ``has_reference``: whether the trial has a reference (what ``init="auto"`` resolves by).
+        """
+        from .estimator import EstimatorSettings, resolve_init
 
         return EstimatorSettings(algorithm=typing.cast("Algorithm", self.algorithm),
-                                 mode=typing.cast("Mode", self.mode), init=typing.cast("InitMode", self.init),
+                                 mode=typing.cast("Mode", self.mode),
+                                 init=typing.cast("InitMode", resolve_init(self.init, has_reference)),
                                  paper=self.paper, sigma_dist_m=self.sigma_dist_m)
 
 
@@ -205,7 +210,7 @@ def run_trial(directory: str, settings: BatchSettings, out_dir: str) -> dict:
             raise InputError(str(Path(directory) / "trial.toml"), "[subject] model",
                              "no model given; add [subject] model to the trial or pass --model subject.urdf")
         model = SubjectModel.from_urdf(model_path)
-        result = Estimator(settings.estimator_settings()).estimate(trial, model)
+        result = Estimator(settings.estimator_settings(trial.reference is not None)).estimate(trial, model)
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         write_estimate(out / ESTIMATE_FILE, result)  # atomic itself

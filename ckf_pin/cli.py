@@ -425,8 +425,11 @@ def _run_parser(p: argparse.ArgumentParser) -> None:
     p.description = "Estimate lower-limb kinematics of a trial with CKF-3IMU or CKF-3IMU+D."
     p.add_argument("trial", metavar="TRIAL_DIR")
     p.add_argument("--model", metavar="URDF", help="subject model (default: the trial's [subject] model)")
-    p.add_argument("--algorithm", default="ckf-3imu+d", choices=["ckf-3imu", "ckf-3imu+d"])
-    p.add_argument("--init", default="reference", choices=["reference", "standing"])
+    p.add_argument("--algorithm", default="ckf-3imu+d", choices=["ckf-3imu", "ckf-3imu+d"],
+                   help="ckf-3imu+d (default) needs the trial's distances; ckf-3imu uses the IMUs alone")
+    p.add_argument("--init", default="auto", choices=["auto", "reference", "standing"],
+                   help="initial pose: from the trial's reference, or from quiet standing at its start (IMUs only); "
+                        "auto (default): reference when the trial has one, else standing")
     p.add_argument("--paper-settings", action="store_true", help="the paper's behaviour for every 'ours' choice")
     p.add_argument("--sigma-dist", type=float, metavar="M", help="distance noise for the measurement model (m)")
     p.add_argument("--causal", action="store_true",
@@ -443,7 +446,7 @@ def _run_parser(p: argparse.ArgumentParser) -> None:
 def _run_run(args: argparse.Namespace) -> int:
     from .checks import check_distances
     from .errors import InputError
-    from .estimator import Estimator, EstimatorSettings, write_estimate
+    from .estimator import Estimator, EstimatorSettings, resolve_init, write_estimate
     from .trial import MAX_SIGMA_M, read_trial, trial_files
 
     if args.sigma_dist is not None and not (math.isfinite(args.sigma_dist) and args.sigma_dist <= MAX_SIGMA_M):
@@ -458,12 +461,15 @@ def _run_run(args: argparse.Namespace) -> int:
         mounts = read_mounts(args.mounts)
         print(f"note: mountings of {', '.join(mounts.segment_from_sensor)} from {args.mounts} override the trial's "
               "segment_from_sensor")
-    settings = EstimatorSettings(algorithm=args.algorithm, init=args.init, paper=args.paper_settings,
+    from .chunked import read_trial_files
+
+    files = read_trial_files(args.trial)
+    init = resolve_init(args.init, files.reference_file is not None)
+    settings = EstimatorSettings(algorithm=args.algorithm, init=init, paper=args.paper_settings,  # type: ignore[arg-type]
                                  sigma_dist_m=args.sigma_dist, mode="causal" if args.causal else "smoothed")
     if args.causal:  # chunk by chunk: memory does not grow with the trial's length
-        from .chunked import read_trial_files, run_causal_chunked
+        from .chunked import run_causal_chunked
 
-        files = read_trial_files(args.trial)
         _output_file(args.output, inputs + [files.model_path], args.force)
         run = run_causal_chunked(args.trial, _load_model(args.model, files), settings,
                                  args.output, progress=not args.no_progress,
@@ -473,7 +479,7 @@ def _run_run(args: argparse.Namespace) -> int:
         print(f"wrote {args.output}: {run.n_samples} samples, {run.mode}; counters {run.counters}")
         return 0
     # the reference initialisation needs only the reference's first frames
-    trial = read_trial(args.trial, reference="start" if args.init == "reference" else "none",
+    trial = read_trial(args.trial, reference="start" if init == "reference" else "none",
                        progress=not args.no_progress)
     _output_file(args.output, inputs + [trial.model_path], args.force)
     model = _load_model(args.model, trial)
@@ -496,7 +502,9 @@ def _evaluate_parser(p: argparse.ArgumentParser) -> None:
                      "pelvis-relative joint position error, TTD deviation; writes CSV and JSON.")
     p.add_argument("estimate", metavar="ESTIMATE.csv")
     p.add_argument("trial", metavar="TRIAL_DIR")
-    p.add_argument("--output", "-o", metavar="STEM", help="write STEM.json and STEM.csv (default: beside the estimate)")
+    p.add_argument("--output", "-o", metavar="STEM",
+                   help="write STEM.json and STEM.csv (a .json or .csv suffix given is dropped; default: beside the "
+                        "estimate, ESTIMATE.metrics.*)")
     p.set_defaults(func=_run_evaluate)
 
 
@@ -510,6 +518,8 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
     trial = read_trial(args.trial, require_sensors=False)
     stem = Path(args.output) if args.output else Path(args.estimate).with_suffix(".metrics")
+    if stem.suffix.lower() in (".json", ".csv"):  # -o m.json means the stem m, not m.json.json
+        stem = stem.with_suffix("")
     for out in metrics_paths(stem):
         _output_file(out, [args.estimate, *trial_files(args.trial)], args.force)
     if trial.distances_m is not None and trial.model_path is not None and trial.model_path.is_file():
@@ -698,7 +708,8 @@ def _run_report(args: argparse.Namespace) -> int:
 
 @command("demo")
 def _demo_parser(p: argparse.ArgumentParser) -> None:
-    p.description = ("Calibrate, run both algorithms and evaluate them on the bundled real-motion example "
+    p.description = ("Run both algorithms on the bundled real-motion example with its calibrated subject model "
+                     "(calibrated from the recording by import-c3d) and evaluate them "
                      "(treadmill walking imported from a Vicon recording, IMUs and distances simulated).")
     p.add_argument("--output", "-o", default="ckf-pin-demo", metavar="DIR")
     p.set_defaults(func=_run_demo)
@@ -915,7 +926,7 @@ SUMMARIES: dict[str, str] = {
     "plot": "Plot hip and knee angles of one or more estimates against a trial's reference (PNG)",
     "sweep": "Run an experiment grid in parallel on all local cores or on a Dask cluster (resumable)",
     "report": "Write the paper's figures, the TTD table and a summary of the paper's claims for a sweep",
-    "demo": "Calibrate, run both algorithms and evaluate them on the bundled real-motion example",
+    "demo": "Run both algorithms on the bundled real-motion example (its subject model) and evaluate them",
     "export": "Export an estimate for OpenSim or C3D tools (mot, sto, c3d)",
     "import-imu": "Import IMU recordings (Xsens, Movella DOT, APDM, any CSV/TSV by a column map) into a trial",
     "import-mocap": "Import skeleton motion capture (BVH, ASF/AMC) as a trial's reference, with a subject URDF",
@@ -1073,8 +1084,11 @@ def _batch_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("study", metavar="STUDY_DIR")
     p.add_argument("--output", "-o", required=True, metavar="RESULTS_DIR")
     p.add_argument("--model", metavar="URDF", help="subject model for trials without a [subject] model")
-    p.add_argument("--algorithm", default="ckf-3imu+d", choices=["ckf-3imu", "ckf-3imu+d"])
-    p.add_argument("--init", default="reference", choices=["reference", "standing"])
+    p.add_argument("--algorithm", default="ckf-3imu+d", choices=["ckf-3imu", "ckf-3imu+d"],
+                   help="ckf-3imu+d (default) needs the trial's distances; ckf-3imu uses the IMUs alone")
+    p.add_argument("--init", default="auto", choices=["auto", "reference", "standing"],
+                   help="initial pose: from the trial's reference, or from quiet standing at its start (IMUs only); "
+                        "auto (default): reference when the trial has one, else standing")
     p.add_argument("--paper-settings", action="store_true", help="the paper's behaviour for every 'ours' choice")
     p.add_argument("--sigma-dist", type=float, metavar="M", help="distance noise for the measurement model")
     p.add_argument("--causal", action="store_true",

@@ -51,6 +51,15 @@ from .trial import Reference, Trial
 from .validation import bounds, validate_fields
 
 InitMode = Literal["reference", "standing"]
+INIT_CHOICES = ("auto", "reference", "standing")
+"""What the command line's ``--init`` takes: ``auto`` resolves per trial (:func:`resolve_init`)."""
+
+
+def resolve_init(init: str, has_reference: bool) -> str:
+    """``"auto"``: ``"reference"`` for a trial with a reference, else ``"standing"``; other values unchanged."""
+    if init == "auto":
+        return "reference" if has_reference else "standing"
+    return init
 Mode = Literal["smoothed", "causal"]
 AngularAcceleration = Literal["central", "backward"]
 DEFAULT_SIGMA_DIST_M = 0.1

@@ -429,6 +429,7 @@ def write_mocap_trial(output: str | Path, imported: MocapImport, movement: str =
         skeleton's segment lengths are implausible.
     """
     from .calibration import write_subject_urdf
+    from .safeio import usual_permissions
 
     output = Path(output)
     _check_output(output, force)
@@ -442,6 +443,7 @@ def write_mocap_trial(output: str | Path, imported: MocapImport, movement: str =
         write_trial(staging, trial, model_file="subject.urdf")
         write_trial_toml(staging / "import_report.toml", _report(imported, asf))
         if not output.exists():
+            usual_permissions(staging)  # mkdtemp's directory is owner-only (0700)
             os.rename(staging, output)
         else:
             for f in sorted(staging.iterdir(), key=lambda p: p.name == "trial.toml"):

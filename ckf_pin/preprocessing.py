@@ -370,6 +370,11 @@ def _distance_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(p - (a + t * ab)))
 
 
+def _xyz_text(v: np.ndarray) -> str:
+    """A 3-vector for a message: ``[0.003, 0.094, -0.100]``."""
+    return "[" + ", ".join(f"{float(c):.3f}" for c in v) + "]"
+
+
 def lever_arms_segment(model: SubjectModel, stated_positions: dict[str, np.ndarray | None] | None = None,
                        source: str = "trial") -> tuple[dict[str, np.ndarray], list[str]]:
     """Per sensor, the vector (segment frame, m) from the sensor to the point it drives (mid-pelvis, ankle).
@@ -403,12 +408,12 @@ def lever_arms_segment(model: SubjectModel, stated_positions: dict[str, np.ndarr
             away = _distance_to_segment(stated, *ends)
             if away > POSITION_MAX_FROM_SEGMENT_M:
                 raise InputError(source, f"sensors.{sensor}.position_m",
-                                 f"{list(np.round(stated, 3))} is {away:.2f} m from the {sensor.replace('_', ' ')}; "
+                                 f"{_xyz_text(stated)} is {away:.2f} m from the {sensor.replace('_', ' ')}; "
                                  f"expected within {POSITION_MAX_FROM_SEGMENT_M} m (segment frame, origin "
                                  "mid-pelvis / knee joint centre, metres)")
             if np.linalg.norm(stated - model_pos) > POSITION_NOTE_M:
-                notes.append(f"{sensor}: the trial's position_m {list(np.round(stated, 3))} m overrides the "
-                             f"model's sensor frame {list(np.round(model_pos, 3))} m")
+                notes.append(f"{sensor}: the trial's position_m {_xyz_text(stated)} m overrides the "
+                             f"model's sensor frame {_xyz_text(model_pos)} m")
             position = stated
         out[sensor] = target - position
     return out, notes

@@ -19,6 +19,18 @@ from pathlib import Path
 from .errors import InputError
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def usual_permissions(path: Path) -> None:
+    """Give a temporary file or directory the mode ``open()`` or ``mkdir()`` would have (not owner-only)."""
+    os.chmod(path, (0o777 if path.is_dir() else 0o666) & ~_umask())
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | Path, keep_suffix: bool = False) -> Iterator[Path]:
     """A temporary path beside ``path``; on success it replaces ``path``, on failure it is removed.
@@ -48,6 +60,7 @@ def atomic_file(path: str | Path, keep_suffix: bool = False) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
+        usual_permissions(tmp)  # mkstemp's file is owner-only (0600)
         os.replace(tmp, path)
     except OSError as exc:
         raise InputError(str(path), "output", f"could not be written: {exc.strerror or exc}; the previous file, if "

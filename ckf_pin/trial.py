@@ -27,6 +27,8 @@ if TYPE_CHECKING:
 FORMAT = "ckf-pin-trial/1"
 ReferenceReading = Literal["all", "start", "none"]
 REFERENCE_START_FRAMES = 2
+DEFAULT_MODEL_FILE = "subject.urdf"
+"""The subject model of a trial whose trial.toml names none, when the trial directory has one."""
 """Frames of the reference that ``read_trial(..., reference="start")`` reads (the reference initialisation's)."""
 ACC = ("acc_x", "acc_y", "acc_z")
 GYR = ("gyr_x", "gyr_y", "gyr_z")
@@ -481,6 +483,8 @@ def read_trial_files(directory: str | Path, require_sensors: bool = True) -> Tri
         if not out.model_path.is_file():
             raise InputError(str(toml_path), "subject.model", f"{model!r}: {out.model_path} not found; expected "
                              "the subject URDF's path relative to the trial directory")
+    elif (directory / DEFAULT_MODEL_FILE).is_file():  # no [subject] model: the trial's own subject.urdf
+        out.model_path = (directory / DEFAULT_MODEL_FILE).resolve()
     if "events" in meta:
         emeta = meta["events"]
         if not isinstance(emeta, dict):

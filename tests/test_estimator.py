@@ -108,6 +108,10 @@ def test_cli_run_evaluate_and_bad_inputs(tmp_path, capsys):
     assert main(["evaluate", str(est), str(trial)]) == 0
     out = capsys.readouterr().out
     assert "knee Y" in out and (tmp_path / "est.metrics.json").exists() and (tmp_path / "est.metrics.csv").exists()
+    # -o with a suffix names the stem
+    assert main(["evaluate", str(est), str(trial), "-o", str(tmp_path / "m.json")]) == 0
+    assert (tmp_path / "m.json").is_file() and (tmp_path / "m.csv").is_file()
+    assert not (tmp_path / "m.json.json").exists()
     # a model without the required frames
     broken = tmp_path / "broken.urdf"
     broken.write_text(template_path().read_text().replace('name="pelvis_imu"', 'name="sacrum_imu"')

@@ -257,8 +257,9 @@ def test_acclaim_simulate_run_evaluate(acclaim, capsys):
     angles = {(a["axis"], a["side"]): a for a in metrics["angles"]}
     knee = angles[("knee Y", "mean")]
     assert all(np.isfinite(a["rmse_deg"]) for a in metrics["angles"])
-    # A sanity bound, not an accuracy target (a wrong axis or side gives tens of degrees): measured 3.0 deg,
-    # CC 0.987 smoothed (4.1 deg, 0.971 with --causal); an intermediate smoother gave 12.1 deg, CC 0.76.
+    # A sanity bound, not an accuracy target (a wrong axis or side gives tens of degrees): measured 2.63 deg,
+    # CC 0.988 smoothed (4.11 deg, 0.971 with --causal; docs/results/acclaim.txt); an intermediate smoother
+    # gave 12.1 deg, CC 0.76.
     assert knee["rmse_bias_removed_deg"] < 20.0 and knee["cc"] > 0.6
 
 

@@ -219,3 +219,43 @@ def test_chunked_run_checks_distances_once_the_ranging_starts(example, tmp_path,
     with pytest.raises(InputError, match="no measured distance"):
         run_causal_chunked(d, model, st, tmp_path / "none.csv", chunk_rows=100)
     assert not (tmp_path / "none.csv").exists()
+
+
+def test_written_files_have_the_usual_permissions_not_owner_only(tmp_path):
+    """Files and imported trial directories are readable as the umask allows (a shared lab drive), not 0600."""
+    import os
+    import stat
+
+    from ckf_pin.mocap import import_mocap
+    from ckf_pin.tableio import write_table
+
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "estimate.csv"
+        write_table(out, {"time_s": np.arange(3.0)})
+        assert stat.S_IMODE(out.stat().st_mode) == 0o644
+        out.chmod(0o600)  # a replaced file gets the usual mode again
+        write_table(out, {"time_s": np.arange(4.0)})
+        assert stat.S_IMODE(out.stat().st_mode) == 0o644
+        from pathlib import Path
+
+        data = Path(__file__).parent / "data" / "acclaim_playground"
+        trial = tmp_path / "jumps"
+        import_mocap(data / "playground.amc", trial, asf=data / "playground.asf")
+        assert stat.S_IMODE(trial.stat().st_mode) == 0o755
+        assert {stat.S_IMODE(p.stat().st_mode) for p in trial.iterdir()} == {0o644}
+    finally:
+        os.umask(old)
+
+
+def test_subpackages_import_from_the_source_checkout():
+    """Python started in the clone finds its ./ckf_pin first: the folders the package maps in still import."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-c", "import ckf_pin, ckf_pin.viz, ckf_pin.calibration, ckf_pin.examples, "
+                           "ckf_pin.urdf; print(ckf_pin.__file__); print(ckf_pin.calibration.__file__)"],
+                          cwd=root, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    package, calibration = done.stdout.split()
+    assert Path(package).parent == root / "ckf_pin" and Path(calibration).parent == root / "calibration"

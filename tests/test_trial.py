@@ -143,3 +143,29 @@ def test_distance_sigma_must_be_a_finite_number(trial_dir, value, expected):
     with pytest.raises(InputError, match="distances.sigma_m") as err:
         read_trial(trial_dir)
     assert expected in str(err.value) and str(toml) in str(err.value)
+
+
+def test_an_imu_only_trial_runs_with_its_own_subject_urdf_and_a_standing_start(tmp_path, capsys):
+    """The README's own-IMU flow: a trial of IMUs alone (no reference, no distances, no [subject] model) and
+    `calibrate -o TRIAL/subject.urdf`: `run --algorithm ckf-3imu` takes that model and starts from standing."""
+    from ckf_pin.urdf import template_path
+
+    from ckf_pin import SubjectModel
+    from ckf_pin.cli import main
+    from ckf_pin.movements import synthesize
+    from ckf_pin.simulate import SimulationSettings, simulate_trial
+
+    model = SubjectModel.from_urdf(template_path())
+    ref = synthesize("walk", model, duration_s=8.0, seed=1, standing_start_s=2.0)
+    trial = simulate_trial(ref.time_s, 100.0, ref.reference, model, SimulationSettings(seed=1))
+    trial.reference, trial.distances_m = None, None
+    directory = write_trial(tmp_path / "walk01", trial)
+    assert "subject" not in (directory / "trial.toml").read_text()
+    out = tmp_path / "estimate.csv"
+    assert main(["run", str(directory), "--algorithm", "ckf-3imu", "-o", str(out)]) == 2
+    assert "no model given" in capsys.readouterr().err
+    assert main(["calibrate", "--height", "1.75", "--sex", "male", "-o", str(directory / "subject.urdf")]) == 0
+    assert read_trial(directory).model_path == (directory / "subject.urdf").resolve()
+    for causal in ([], ["--causal"]):
+        assert main(["run", str(directory), "--algorithm", "ckf-3imu", "-o", str(out), "--force", *causal]) == 0
+        assert out.is_file()
