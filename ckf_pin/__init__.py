@@ -20,15 +20,31 @@ __version__ = "0.1.0"
 
 
 def _source_checkout_subpackages() -> None:
-    """In a source checkout (Python started in the clone), find ``ckf_pin.calibration``, ``.viz``, ``.urdf``
-    and ``.examples`` in the top-level folders the installed package maps them from (pyproject.toml)."""
+    """In a source checkout (Python started in the clone, so ``./ckf_pin`` is this package), find
+    ``ckf_pin.calibration``, ``.viz``, ``.urdf`` and ``.examples`` in the top-level folders that
+    pyproject.toml maps them from, as an installed package has them."""
+    import importlib.abc
+    import importlib.util
+    import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent
     pyproject = root / "pyproject.toml"
-    if ((root / "calibration" / "__init__.py").is_file() and pyproject.is_file()
-            and 'name = "ckf-pin"' in pyproject.read_text(errors="replace") and str(root) not in __path__):
-        __path__.append(str(root))
+    if not ((root / "calibration" / "__init__.py").is_file() and pyproject.is_file()
+            and 'name = "ckf-pin"' in pyproject.read_text(errors="replace")):
+        return
+    mapped = {f"{__name__}.{sub}": root / sub for sub in ("calibration", "viz", "urdf", "examples")}
+
+    class CheckoutFinder(importlib.abc.MetaPathFinder):
+        def find_spec(self, fullname, path=None, target=None):
+            folder = mapped.get(fullname)
+            if folder is None or not (folder / "__init__.py").is_file():
+                return None
+            return importlib.util.spec_from_file_location(fullname, folder / "__init__.py",
+                                                          submodule_search_locations=[str(folder)])
+
+    if not any(type(f).__name__ == "CheckoutFinder" for f in sys.meta_path):
+        sys.meta_path.append(CheckoutFinder())  # after the installed finders: only what they do not find
 
 
 _source_checkout_subpackages()

@@ -113,7 +113,8 @@ def _calibrate_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--knee-alignment-from", metavar="TRIAL_DIR",
                    help="fit each knee's hinge (its axis in the thigh and shank frames) to this trial's optical "
                         "reference (--from-c3d fits it to the recording itself)")
-    p.add_argument("--name", default="subject", help="robot name in the URDF")
+    p.add_argument("--name", default=None, help="robot name in the URDF (default: subject; with --subject, the "
+                                                 "file's name)")
     p.add_argument("--output", "-o", required=True, metavar="URDF", help="file to write")
     p.set_defaults(func=_run_calibrate)
 
@@ -126,10 +127,23 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     _output_file(args.output, [p for p in (args.subject, args.from_c3d) if p]
                  + ([f"{args.knee_alignment_from}/reference.csv"] if args.knee_alignment_from else []),
                  args.force)
+    given = [f"--{k.replace('_', '-')}" for k in ("height", "sex", "pelvis_width", "thigh", "shank", "left_thigh",
+                                                   "right_thigh", "left_shank", "right_shank", "pelvis_imu",
+                                                   "left_shank_imu", "right_shank_imu")
+             if getattr(args, k) is not None]
+    if args.subject and args.name is not None:
+        given.append("--name")
+    source = "--from-c3d" if args.from_c3d else "--subject" if args.subject else None
+    if source is not None and (given or (args.from_c3d and args.subject)):
+        from .errors import InputError
+
+        raise InputError("command line", (given or ["--subject"])[0],
+                         f"not used with {source} (the {'recording' if args.from_c3d else 'subject file'} gives "
+                         "the subject; put the value in the subject file, or give the measurements without it)")
     if args.from_c3d:
         from .c3d import calibrate_from_c3d
 
-        dims = calibrate_from_c3d(args.from_c3d, name=args.name)
+        dims = calibrate_from_c3d(args.from_c3d, name=args.name or "subject")
     elif args.subject:
         dims = dimensions_from_toml(args.subject)
     else:
@@ -137,7 +151,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
             height_m=args.height, sex=args.sex, pelvis_width_m=args.pelvis_width,
             thigh_m=args.thigh, shank_m=args.shank, left_thigh_m=args.left_thigh,
             right_thigh_m=args.right_thigh, left_shank_m=args.left_shank,
-            right_shank_m=args.right_shank, sensor_position_m=sensors, name=args.name)
+            right_shank_m=args.right_shank, sensor_position_m=sensors, name=args.name or "subject")
     if args.knee_alignment_from:
         from dataclasses import replace
 

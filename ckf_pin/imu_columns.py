@@ -106,6 +106,10 @@ def read_column_map(path: str | Path) -> dict:
     return spec
 
 
+RATE_TOLERANCE = 0.05
+"""A column map's ``rate_hz`` may differ from the time column's median step by this fraction."""
+
+
 def _check_column_map_types(path: Path, spec: dict) -> None:
     """Types of the scalar keys (booleans are not numbers; a wrong type is refused, not guessed)."""
     if "layout" in spec:
@@ -231,8 +235,13 @@ def read_columns_file(path: Path, spec: dict, wanted_ids: list[str] | None = Non
                     quat = quat[:, [3, 0, 1, 2]]
                 if spec["quat"].get("frame", "sensor-to-world") == "world-to-sensor":
                     quat = quat * np.array([1.0, -1.0, -1.0, -1.0])
-            period = 1.0 / float(spec["rate_hz"]) if "rate_hz" in spec else median_period(path, t)
-            median_period(path, t)
+            measured = median_period(path, t)
+            period = 1.0 / float(spec["rate_hz"]) if "rate_hz" in spec else measured
+            if abs(measured / period - 1.0) > RATE_TOLERANCE:
+                raise InputError(str(spec.get("_path", "column map")), "rate_hz",
+                                 f"{1.0 / period:g} Hz, but the time column of {path} steps by {measured * 1e3:.4g} ms "
+                                 f"({1.0 / measured:.4g} Hz, median); expected the file's own rate (or leave rate_hz "
+                                 "out)")
             if counter_raw is not None:
                 dropped = dropped_from_counter(unwrap_counter(counter_raw[keep], spec["counter"].get("wrap")))
             else:

@@ -104,7 +104,9 @@ def parse_map(text: str) -> dict[str, str]:
     if text.endswith(".toml") or (os.path.sep in text and Path(text).is_file()):
         source = text
         raw = read_toml(text, "map file not found")
-        raw = raw.get("map", raw)
+        if "map" in raw:
+            refuse_unknown_keys(text, raw, {"map"}, noun="key (the segments go in [map])")
+            raw = raw["map"]
         if not isinstance(raw, dict):
             raise InputError(text, "map", f"expected a table [map], got {raw!r}")
         refuse_unknown_keys(text, raw, SENSORS, noun="segment")
@@ -112,6 +114,8 @@ def parse_map(text: str) -> dict[str, str]:
         for k, v in raw.items():
             if isinstance(v, bool) or not isinstance(v, (str, int)):
                 raise InputError(text, k, f"expected a sensor ID string, got {v!r}")
+            if not str(v).strip():
+                raise InputError(text, k, "empty sensor ID")
             mapping[k] = str(v)
     else:
         mapping = {}

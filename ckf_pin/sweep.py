@@ -160,6 +160,12 @@ def read_experiment(path: str | Path) -> Experiment:
     sigmas = [as_number(src, f"sigma_dist_m[{i}]", s, minimum=0.0, unit="m")
               for i, s in enumerate(as_list(src, "sigma_dist_m", meta.get("sigma_dist_m", PAPER_SIGMAS)))]
     refuse_repeats(src, "sigma_dist_m", sigmas)
+    from .trial import MAX_SIGMA_M
+
+    for i, sigma in enumerate(sigmas):
+        if sigma > MAX_SIGMA_M:
+            raise InputError(src, f"sigma_dist_m[{i}]", f"{sigma:g} m; expected at most {MAX_SIGMA_M:g} m "
+                             "(metres, not mm)")
     seeds = [as_integer(src, f"seeds[{i}]", s, minimum=0)
              for i, s in enumerate(as_list(src, "seeds", meta.get("seeds", [0])))]
     refuse_repeats(src, "seeds", seeds)
@@ -220,6 +226,9 @@ def _read_trial_spec(path: Path, i: int, t: object) -> TrialSpec:
     if "movement" not in t:
         raise InputError(src, where, "needs dir = TRIAL_DIR or movement = NAME")
     movement = as_string(src, f"{where}.movement", t["movement"], MOVEMENTS)
+    if group is None and movement not in GROUPS:
+        raise InputError(src, f"{where}.group", f"missing: {movement!r} is not in the paper's Table I, so its group "
+                         "is not known; expected group = \"F\" (free walking) or \"D\" (dynamic)")
     duration = t.get("duration_s")
     model = t.get("model")
     return TrialSpec(

@@ -471,6 +471,9 @@ for id_, text, expect in (
         ("name-table", 'height_m = 1.75\nsex = "male"\n[name]\nx = 1\n', "name")):
     case(f"subject-{id_}", CAL, "s.toml", expect, setup=write_text("s.toml", text))
 case("subject-not-utf8", CAL, "s.toml", "not UTF-8", setup=write_bytes("s.toml", b'name = "J\xf6rg"\n'))
+for option in (["--height", "1.60"], ["--thigh", "0.3"], ["--name", "X"], ["--pelvis-imu=0,0,0.1"]):
+    case(f"subject-with-{option[0].split('=')[0][2:]}", CAL + option, option[0].split("=")[0], "--subject",
+         setup=write_text("s.toml", 'height_m = 1.75\nsex = "male"\n'))
 case("subject-missing", CAL, "s.toml", "not found")
 
 # ---- 7. experiment TOML (sweep)
@@ -484,7 +487,9 @@ for id_, text, expect in (
         ("trial-unknown-key", TRIAL_TABLE + 'sed = 1\n', "trials[0].sed"),
         ("settings-unknown", '[settings]\nfoo = 1\n' + TRIAL_TABLE, "settings.foo"),
         ("no-trials", 'seeds = [0]\n', "trials"),
-        ("duration-bool", TRIAL_TABLE.replace("3.0", "true"), "trials[0].duration_s")):
+        ("duration-bool", TRIAL_TABLE.replace("3.0", "true"), "trials[0].duration_s"),
+        ("sigma-mm", 'sigma_dist_m = [20.0]' + TRIAL_TABLE, "sigma_dist_m[0]"),
+        ("movement-without-group", TRIAL_TABLE.replace('"walk"', '"turn-180"'), "trials[0].group")):
     case(f"experiment-{id_}", SW, "e.toml", expect, setup=write_text("e.toml", text))
 case("experiment-not-utf8", SW, "e.toml", "not UTF-8", setup=write_bytes("e.toml", b'name = "\xc3("\n'))
 
@@ -500,7 +505,8 @@ for id_, text, expect in (
         ("rate-string", 'rate_hz = "100"\n' + COLS, "rate_hz"),
         ("unit-list", COLS.replace('unit = "m/s^2"', 'unit = ["g"]'), "acc.unit"),
         ("scale-bool", COLS.replace('column = "t"', 'column = "t"\nunit = "ticks"\nscale = true'), "time.scale"),
-        ("column-number", COLS.replace('column = "t"', 'column = 1'), "time.column")):
+        ("column-number", COLS.replace('column = "t"', 'column = 1'), "time.column"),
+        ("rate-not-the-files", 'rate_hz = 50.0\n' + COLS, "rate_hz")):
     case(f"column-map-{id_}", IMP, "cm.toml", expect, setup=write_text("imu/cm.toml", text))
 MAPT = ["import-imu", "{ws}/imu/a.csv", "{ws}/imu/b.csv", "{ws}/imu/c.csv", "--columns", "{ws}/imu/cols.toml",
         "--map", "{ws}/imu/m.toml", "-o", "{ws}/ii"]
@@ -509,6 +515,10 @@ case("map-unknown-segment", MAPT, "m.toml", "pelvic", setup=write_text(
 case("map-bool", MAPT, "m.toml", "pelvis", setup=write_text(
     "imu/m.toml", 'pelvis = true\nleft_shank = "b"\nright_shank = "c"\n'))
 case("map-not-utf8", MAPT, "m.toml", "not UTF-8", setup=write_bytes("imu/m.toml", b'pelvis = "\xff"\n'))
+case("map-key-beside-table", MAPT, "m.toml", "comment", setup=write_text(
+    "imu/m.toml", 'comment = "x"\n[map]\npelvis = "a"\nleft_shank = "b"\nright_shank = "c"\n'))
+case("map-empty-id", MAPT, "m.toml", "empty sensor ID", setup=write_text(
+    "imu/m.toml", 'pelvis = ""\nleft_shank = "b"\nright_shank = "c"\n'))
 
 # ---- 9. C3D recordings
 case("c3d-truncated", ["import-c3d", "{ws}/half.c3d", "-o", "{ws}/c"], "half.c3d", "frames", "1206")
