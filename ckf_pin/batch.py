@@ -322,20 +322,34 @@ def run_batch(study: str | Path, output: str | Path, settings: BatchSettings = B
     InputError
         For a bad ``n_jobs`` or setting, a study without trials, or an output that is a file.
     """
-    from .sweep import check_jobs, code_fingerprint
+    from .sweep import check_jobs, check_scheduler, code_fingerprint
 
     if scheduler is None:
         check_jobs(n_jobs, "batch", "--jobs")
+    else:
+        check_scheduler(scheduler, "batch", "--scheduler")
     settings.estimator_settings()  # refuse bad settings before any work
     if settings.model is not None and not Path(settings.model).is_file():
         raise InputError(settings.model, "--model", "not found; expected a subject URDF")
+    if str(output) == "":
+        raise InputError("command line", "--output", "empty; expected a results directory")
     output = Path(output)
     if output.exists() and not output.is_dir():
         raise InputError(str(output), "--output", "exists and is not a directory")
+    if output.is_dir() and any(output.iterdir()) and not (output / TRIALS_DIR).is_dir():
+        raise InputError(str(output), "--output", f"not empty and not a batch results directory (no {TRIALS_DIR}/); "
+                         "expected a new or empty directory, or one an earlier batch wrote")
     found = find_trials(study, exclude=output)
+    inside = [name for name, d in found if output.resolve().is_relative_to(d.resolve())]
+    if inside:
+        raise InputError(str(output), "--output", f"inside the study's trial {inside[0]!r}; expected a results "
+                         "directory outside every trial")
     code = code_fingerprint() if code is None else code
     trials = [BatchTrial(name, str(d.resolve()), trial_key(d, settings, code)) for name, d in found]
-    output.mkdir(parents=True, exist_ok=True)
+    try:
+        (output / TRIALS_DIR).mkdir(parents=True, exist_ok=True)  # marks a batch results directory
+    except OSError as exc:
+        raise InputError(str(output), "--output", f"cannot write: {exc.strerror}") from None
     records: dict[str, dict] = {}
     todo = []
     for t in trials:

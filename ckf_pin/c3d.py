@@ -125,6 +125,10 @@ MARKERS = ("LASI", "RASI", "LPSI", "RPSI", "LTHI", "LKNE", "LTIB", "LANK", "RTHI
 DEFAULT_MARKER_DIAMETER_MM = 14.0
 
 
+MAX_C3D_GAP_S = 0.1
+"""Gaps of a needed point inside a C3D recording up to this long are filled linearly (longer: refused), s."""
+
+
 def read_c3d(path: str | Path, treadmill: bool | None = None, cutoff_hz: float = 10.0,
              source: str = "auto") -> OpticalRecording:
     """Read a C3D recording: Plug-in-Gait outputs or the lower-body markers.
@@ -151,7 +155,7 @@ def read_c3d(path: str | Path, treadmill: bool | None = None, cutoff_hz: float =
 
     path = Path(path)
     if not path.is_file():
-        raise InputError(str(path), "file", "not found")
+        raise InputError(str(path), "file", "is a directory; expected a .c3d file" if path.is_dir() else "not found")
     try:
         c3d = ezc3d.c3d(str(path))
     except Exception as exc:  # ezc3d raises plain RuntimeError/IOError
@@ -195,17 +199,32 @@ def read_c3d(path: str | Path, treadmill: bool | None = None, cutoff_hz: float =
         raise InputError(str(path), "POINT:LABELS", "lacks the Plug-in-Gait segment outputs "
                          f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}; export the "
                          "lower-body Plug-in-Gait model's bones (origin, anterior, lateral, proximal)")
-    n = raw.shape[2]
-    valid = np.ones(n, dtype=bool)
-    for name in needed:
-        valid &= np.all(np.isfinite(get(name)), axis=1) & np.any(get(name) != 0, axis=1)
+    present = {name: np.all(np.isfinite(get(name)), axis=1) & np.any(get(name) != 0, axis=1) for name in needed}
+    valid = np.logical_and.reduce(list(present.values()))
     if valid.sum() < 10:
-        raise InputError(str(path), "frames", "fewer than 10 frames with every needed point present")
-    # keep the longest run of complete frames
+        empty = [name for name, p in present.items() if p.sum() < 10]
+        raise InputError(str(path), "frames", "fewer than 10 frames with every needed point present"
+                         + (f" ({', '.join(empty[:6])} missing in nearly every frame)" if empty else ""))
+    # frames before the first and after the last complete frame are left out (markers appearing late or
+    # leaving early); a gap inside is filled when short and refused when not (never silently cut)
     idx = np.flatnonzero(valid)
-    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
-    keep = max(runs, key=len)
-    sl = slice(keep[0], keep[-1] + 1)
+    sl = slice(idx[0], idx[-1] + 1)
+    raw = raw.copy()
+    for name in needed:
+        k = labels.index(name)
+        gaps = np.flatnonzero(~present[name][sl]) + idx[0]
+        if gaps.size == 0:
+            continue
+        runs = np.split(gaps, np.flatnonzero(np.diff(gaps) > 1) + 1)
+        longest = max(runs, key=len)
+        if len(longest) / rate > MAX_C3D_GAP_S:
+            raise InputError(str(path), f"POINT {name}", f"missing in frames {longest[0] + 1}-{longest[-1] + 1} "
+                             f"({len(longest) / rate:.2f} s) inside the recording; gaps of at most "
+                             f"{MAX_C3D_GAP_S:g} s are filled: fill it in the capture software or export the part "
+                             "without it")
+        good = np.flatnonzero(present[name])
+        for axis in range(3):
+            raw[axis, k, gaps] = np.interp(gaps, good, raw[axis, k, good])
     proc = c3d["parameters"].get("PROCESSING", {})
     if use_markers:
         widths = {}
@@ -223,7 +242,7 @@ def read_c3d(path: str | Path, treadmill: bool | None = None, cutoff_hz: float =
     r_all = np.stack([smooth_rotations(rots[s], rate, cutoff_hz).as_matrix() for s in SEGMENTS], axis=1)
     elapsed_s = np.arange(len(pts)) / rate  # from the first kept frame
     first_frame_s = first_frame_time(c3d, rate)
-    time_s = first_frame_s + (keep[0] + np.arange(len(pts))) / rate
+    time_s = first_frame_s + (idx[0] + np.arange(len(pts))) / rate
 
     belt = _belt_velocity(pts, rate) if treadmill is not False else np.zeros(3)
     if treadmill is None and np.linalg.norm(belt) < 0.2:

@@ -52,6 +52,26 @@ MIN_DOWNWARD_COSINE = 0.8
 MIN_TRIAL_SAMPLES = 10
 """Fewest samples a trial may have (time steps, filters and the smoother need several)."""
 
+MAX_SYNTH_SAMPLES = 5e6
+"""Most samples of a synthetic trial (``synth``, a sweep's recipes): about 14 h at 100 Hz."""
+
+
+def check_synth_duration(source: str, field: str, duration_s: float, rate_hz: float) -> None:
+    """Refuse a synthetic trial too short for the estimator, or absurdly long, before synthesizing it.
+
+    Raises
+    ------
+    InputError
+        Naming ``source`` and ``field``, with the sample count and the accepted range.
+    """
+    n = duration_s * rate_hz
+    if n < MIN_TRIAL_SAMPLES:
+        raise InputError(source, field, f"{duration_s:g} s at {rate_hz:g} Hz is {n:.3g} samples; expected at least "
+                         f"{MIN_TRIAL_SAMPLES} ({MIN_TRIAL_SAMPLES / rate_hz:g} s)")
+    if n > MAX_SYNTH_SAMPLES:
+        raise InputError(source, field, f"{duration_s:g} s at {rate_hz:g} Hz is {n:.3g} samples; expected at most "
+                         f"{MAX_SYNTH_SAMPLES:g}")
+
 DISTANCE_MEDIAN_RANGE = (0.3, 1.3)
 """Accepted median pelvis-ankle distance as a fraction of the model's reach (straight leg)."""
 DISTANCE_SENSOR_MARGIN_M = 0.3
@@ -81,8 +101,12 @@ def read_table(path: str | Path, max_rows: int | None = None) -> tuple[list[str]
     if not path.is_file():
         raise InputError(str(path), "file", "not found" if not path.exists() else "not a file")
     if table_format(path) == "csv":
+        from .tableio import check_csv_text
+
         try:
             with path.open("rb") as fh:
+                check_csv_text(path, fh.read(1 << 16))  # binary data, CR-only line endings
+                fh.seek(0)
                 first = fh.readline()
         except OSError as exc:
             raise InputError(str(path), "file", f"cannot be read: {exc.strerror or exc}") from None
@@ -221,6 +245,11 @@ def check_model_geometry(model: SubjectModel) -> None:
         if diff > MAX_LEFT_RIGHT_DIFFERENCE:
             refuse(f"left/right {seg} length", f"{left:g} m and {right:g} m differ by {100 * diff:.0f} %; at most "
                    f"{100 * MAX_LEFT_RIGHT_DIFFERENCE:.0f} % accepted")
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        hip = model._leg_in_segments[side][0]
+        if not sign * hip[1] > 0.0:
+            refuse(f"{side}_hip position", f"y = {hip[1]:+.3f} m in the pelvis frame; expected the {side} hip on the "
+                   f"{side} ({'+' if sign > 0 else '-'}y: x anterior, y left): left and right swapped?")
     for side in ("left", "right"):
         _, thigh, shank, _ = model._leg_in_segments[side]
         for seg, vec, (a, b) in (("thigh", thigh, ("hip", "knee")), ("shank", shank, ("knee", "ankle"))):

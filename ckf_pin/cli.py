@@ -1,7 +1,8 @@
 """The ``ckf-pin`` command line.
 
-Exit codes: 0 success, 2 bad input (message names file, field and expectation),
-1 unexpected failure, 130 interrupted.
+Exit codes: 0 success, 2 bad input (message names file, field and expectation) or a
+failure of the machine's (permissions, a full disk: OSError), 1 unexpected failure, 130
+interrupted (Ctrl-C), 143 terminated (SIGTERM; temporary files are removed as for Ctrl-C).
 """
 
 from __future__ import annotations
@@ -81,6 +82,17 @@ def _positive(text: str) -> float:
     return value
 
 
+def _seed(text: str) -> int:
+    """argparse type: a random seed, an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
 def _fraction(text: str) -> float:
     """argparse type: a number within [0, 1]."""
     value = _non_negative(text)
@@ -124,9 +136,11 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
     sensors = {k: v for k, v in (("pelvis", args.pelvis_imu), ("left_shank", args.left_shank_imu),
                                  ("right_shank", args.right_shank_imu)) if v is not None}
-    _output_file(args.output, [p for p in (args.subject, args.from_c3d) if p]
-                 + ([f"{args.knee_alignment_from}/reference.csv"] if args.knee_alignment_from else []),
-                 args.force)
+    from .trial import trial_files
+
+    read_from_trial = [] if not args.knee_alignment_from else [  # not its model: calibrate may replace that
+        f for f in trial_files(args.knee_alignment_from) if f.suffix.lower() != ".urdf"]
+    _output_file(args.output, [p for p in (args.subject, args.from_c3d) if p] + read_from_trial, args.force)
     given = [f"--{k.replace('_', '-')}" for k in ("height", "sex", "pelvis_width", "thigh", "shank", "left_thigh",
                                                    "right_thigh", "left_shank", "right_shank", "pelvis_imu",
                                                    "left_shank_imu", "right_shank_imu")
@@ -247,7 +261,7 @@ def _synth_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=_positive, metavar="S",
                    help="seconds (default 30; 300 for 5-minute-walk, 120 for walk-and-stand, 60 for "
                         "figure-of-eight and zig-zag)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--rate", type=_positive, default=100.0, metavar="HZ")
     p.add_argument("--standing-start", type=_non_negative, default=0.0, metavar="S",
                    help="seconds of quiet standing before the movement (for run --init standing)")
@@ -318,7 +332,7 @@ def _simulate_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cutoff-hz", type=_non_negative, default=0.0, metavar="HZ",
                    help="low-pass of the reference before differentiating (0, default: none; e.g. 12 for "
                         "raw optical data)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--output", "-o", metavar="TRIAL_DIR", help="write here instead of into TRIAL_DIR")
     p.set_defaults(func=_run_simulate)
 
@@ -525,6 +539,8 @@ def _evaluate_parser(p: argparse.ArgumentParser) -> None:
 def _run_evaluate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    import numpy as np
+
     from .checks import check_distances
     from .errors import InputError
     from .evaluation import evaluate, format_table, metrics_paths, write_metrics
@@ -542,10 +558,15 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     if trial.reference is None:
         raise InputError(str(Path(args.trial) / "trial.toml"), "reference",
                          "the trial has no reference to score against")
-    _, estimate = read_reference(Path(args.estimate))
+    est_time, estimate = read_reference(Path(args.estimate))
     if len(estimate.points_world) != trial.n_samples:
         raise InputError(args.estimate, "rows", f"{len(estimate.points_world)} samples, but the trial has "
                          f"{trial.n_samples}")
+    off = np.abs(est_time - trial.time_s)
+    if np.any(off > 0.5 / trial.sampling_rate_hz):
+        k = int(np.argmax(off > 0.5 / trial.sampling_rate_hz))
+        raise InputError(args.estimate, f"time_s (row {k + 2})", f"{est_time[k]:.6g} s, but the trial's sample {k} is "
+                         f"at {trial.time_s[k]:.6g} s; expected the estimate of this trial (same clock, seconds)")
     from .estimator import estimate_mode
 
     metrics = evaluate(estimate, trial.reference)
@@ -643,6 +664,10 @@ def _run_plot(args: argparse.Namespace) -> int:
 
     _output_file(args.output, [*args.estimates, *(trial_files(args.reference) if args.reference else [])],
                  args.force)
+    image_suffixes = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+    if Path(args.output).suffix.lower() not in image_suffixes:
+        raise InputError(args.output, "--output", f"expected an image file name ending in one of {image_suffixes} "
+                         "(the format follows the suffix)")
     estimates = {}
     time_s = None
     for path in args.estimates:
@@ -661,7 +686,7 @@ def _run_plot(args: argparse.Namespace) -> int:
             raise InputError(args.reference, "rows", f"{trial.n_samples} samples, but the estimate has {len(time_s)}")
         reference = trial.reference
     with atomic_file(args.output, keep_suffix=True) as tmp:
-        plot_angles(time_s, estimates, reference, tmp)
+        plot_angles(time_s, estimates, reference, tmp)  # the suffix is checked before any work
     print(f"wrote {args.output}")
     return 0
 
@@ -835,8 +860,9 @@ def _run_import_imu(args: argparse.Namespace) -> int:
         print(line)
     nan = sum(s.gaps.nan_samples for s in report.sensors)
     if nan:
-        print(f"warning: {nan} samples lie in gaps longer than {args.max_gap_s:g} s and are NaN; `ckf-pin run` "
-              "refuses NaN bursts longer than 5 samples (trim or split the trial, or raise --max-gap-s)")
+        print(f"warning: {nan} samples are NaN (gaps longer than {args.max_gap_s:g} s, or missing values); "
+              "`ckf-pin run` refuses NaN bursts longer than 5 samples (trim or split the trial, or raise "
+              "--max-gap-s)")
     print(f"wrote {args.output}/trial.toml, pelvis.csv, left_shank.csv, right_shank.csv, import_report.toml")
     return 0
 
@@ -892,7 +918,7 @@ def _calibrate_sensors_parser(p: argparse.ArgumentParser) -> None:
                    "trial's [subject] model)")
     p.add_argument("--pose", default="upright", choices=["upright", "reference"],
                    help="standing pose: segments upright (default), or the static trial's reference.csv")
-    p.add_argument("--pelvis-tilt-deg", type=float, default=0.0, metavar="DEG",
+    p.add_argument("--pelvis-tilt-deg", type=_at_most(45.0, _finite), default=0.0, metavar="DEG",
                    help="anterior tilt of the pelvis frame while standing, deg (upright pose; default 0)")
     p.add_argument("--static-seconds", type=_positive, default=None, metavar="S",
                    help="use at most this much of the quiet start, s (default: all of it)")
@@ -910,6 +936,13 @@ def _run_calibrate_sensors(args: argparse.Namespace) -> int:
     check_output(args.output, inputs, force=args.force)
     if args.pose == "reference" and args.pelvis_tilt_deg:
         raise InputError("command line", "--pelvis-tilt-deg", "applies to --pose upright only")
+    if args.pelvis_tilt_deg < -45.0:
+        raise InputError("command line", "--pelvis-tilt-deg", f"expected -45 to 45 deg, got {args.pelvis_tilt_deg:g}")
+    from .sensor_calibration import STATIC_SECONDS_MIN
+
+    if args.static_seconds is not None and args.static_seconds < STATIC_SECONDS_MIN:
+        raise InputError("command line", "--static-seconds", f"{args.static_seconds:g} s; expected at least "
+                         f"{STATIC_SECONDS_MIN:g} s of quiet standing")
     static = read_trial(args.static)
     functional = read_trial(args.functional) if args.functional else None
     model = _load_model(args.model, static)
@@ -1037,6 +1070,8 @@ def _output_trial(directory, names, inputs, force: bool, what: str = "trial dire
     from .errors import InputError
     from .safeio import check_output
 
+    if str(directory).strip() == "":  # Path("") is the current directory
+        raise InputError("command line", "--output", f"empty; expected a {what}")
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise InputError(str(directory), "--output", f"exists and is not a directory; expected a {what}")
@@ -1057,24 +1092,15 @@ def _output_trial(directory, names, inputs, force: bool, what: str = "trial dire
 
 def _check_synth_length(args: argparse.Namespace) -> None:
     """Refuse a synthetic trial too short (or absurdly long) before synthesizing it."""
-    from .checks import MIN_TRIAL_SAMPLES
+    from .checks import check_synth_duration
     from .errors import InputError
 
     if args.duration is not None:
-        n = args.duration * args.rate
-        if n < MIN_TRIAL_SAMPLES:
-            raise InputError("command line", "--duration", f"{args.duration:g} s at {args.rate:g} Hz is {n:.3g} "
-                             f"samples; expected at least {MIN_TRIAL_SAMPLES} ({MIN_TRIAL_SAMPLES / args.rate:g} s)")
-        if n > MAX_SYNTH_SAMPLES:
-            raise InputError("command line", "--duration", f"{args.duration:g} s at {args.rate:g} Hz is {n:.3g} "
-                             f"samples; expected at most {MAX_SYNTH_SAMPLES:g}")
+        check_synth_duration("command line", "--duration", args.duration, args.rate)
     if args.rate > 1e4:
         raise InputError("command line", "--rate", f"{args.rate:g} Hz; expected at most 10000 Hz")
     if args.standing_start > 3600:
         raise InputError("command line", "--standing-start", f"{args.standing_start:g} s; expected at most 3600 s")
-
-
-MAX_SYNTH_SAMPLES = 5e6
 
 
 def _with_force(name: str, add: Callable[[argparse.ArgumentParser], None]
@@ -1190,14 +1216,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    import signal
+
+    class Terminated(KeyboardInterrupt):
+        """SIGTERM, unwound like Ctrl-C so that temporary files are removed."""
+
+    def terminated(signum, frame):
+        raise Terminated
+
+    try:
+        previous = signal.signal(signal.SIGTERM, terminated)
+    except ValueError:  # not the main thread (main() called from a worker): leave signals alone
+        previous = None
     try:
         return int(args.func(args) or 0)
     except CkfPinError as exc:
         print(f"ckf-pin {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except OSError as exc:  # the machine's, not ours: permissions, a full disk, an unreachable scheduler
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"ckf-pin {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        print("terminated" if isinstance(exc, Terminated) else "interrupted", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -191,11 +191,16 @@ def opensense_orientations(rotations_world: np.ndarray) -> dict[str, np.ndarray]
 
 
 # --------------------------------------------------------------------------- writers
-def _atomic_write(path: Path, force: bool, write: Callable[[Path], None]) -> Path:
-    """Refuse an existing output without ``force``, then write through :func:`ckf_pin.safeio.atomic_file`."""
+def _atomic_write(path: Path, force: bool, write: Callable[[Path], None], suffix: str | None = None) -> Path:
+    """Refuse an existing output without ``force``, then write through :func:`ckf_pin.safeio.atomic_file`.
+
+    ``suffix``: the temporary file's exact suffix (ezc3d appends ``.c3d`` to any other name).
+    """
     path = check_output(path, force=force, option="output")
-    with atomic_file(path, keep_suffix=True) as tmp:
+    with atomic_file(path, keep_suffix=True, suffix=suffix) as tmp:
         write(tmp)
+        if tmp.stat().st_size == 0:
+            raise InputError(str(path), "output", "the writer produced an empty file; nothing was replaced")
     return path
 
 
@@ -319,7 +324,7 @@ def write_c3d(path: str | Path, points_world: np.ndarray, rotations_world: np.nd
         c3d.add_parameter("POINT", "ANGLES", list(angles))
         c3d.add_parameter("POINT", "ANGLE_UNITS", ["deg"])
         c3d.write(str(tmp))
-    return _atomic_write(path, force, write)
+    return _atomic_write(path, force, write, suffix=".c3d")
 
 
 # --------------------------------------------------------------------------- front door

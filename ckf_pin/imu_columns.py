@@ -48,6 +48,7 @@ from .imu_readers import (
     dropped_from_time,
     median_period,
     read_table,
+    refuse_empty_columns,
     sniff_delimiter,
     unwrap_counter,
 )
@@ -160,6 +161,27 @@ def _pick(path: Path, header: list[str], data: np.ndarray, specs: list[str], sen
     return np.column_stack(out)
 
 
+def _refuse_empty(path: Path, header: list[str], spec: dict, sensor_id: str, t_raw: np.ndarray,
+                  acc_raw: np.ndarray, gyr_raw: np.ndarray, kept: int) -> None:
+    """Refuse a sensor left with fewer than two complete rows, naming the columns without numbers.
+
+    Raises
+    ------
+    InputError
+        Naming the time, acc or gyr column(s) that hold no number at all, or else the columns
+        whose numbers never share a row.
+    """
+    specs = [spec["time"]["column"], *spec["acc"]["columns"], *spec["gyr"]["columns"]]
+    names = [header[i] for i in (_column_index(header, n.replace("{id}", sensor_id))[0] for n in specs)
+             if i is not None]
+    values = np.column_stack([t_raw, acc_raw, gyr_raw])
+    mp = spec["_path"]
+    refuse_empty_columns(path, names, values, f"the time, acc and gyr values of sensor {sensor_id} (column map {mp})")
+    raise InputError(str(path), ", ".join(names), f"only {kept} of the {len(values)} rows have a number in every "
+                     f"one of these columns; expected at least two complete samples of sensor {sensor_id} "
+                     f"(column map {mp})")
+
+
 def read_columns_file(path: Path, spec: dict, wanted_ids: list[str] | None = None) -> list[RawStream]:
     """The sensors of one file described by a column map (from :func:`read_column_map`).
 
@@ -225,6 +247,8 @@ def read_columns_file(path: Path, spec: dict, wanted_ids: list[str] | None = Non
             mag_raw, quat_raw = picked.get("mag"), picked.get("quat")
             assert acc_raw is not None and gyr_raw is not None  # the loop breaks on a missing table
             keep = np.isfinite(t_raw) & np.all(np.isfinite(acc_raw), axis=1) & np.all(np.isfinite(gyr_raw), axis=1)
+            if keep.sum() < 2:
+                _refuse_empty(path, header, spec, sid, t_raw, acc_raw, gyr_raw, int(keep.sum()))
             t = unwrap_counter(t_raw[keep], spec["time"].get("wrap")) * scale
             acc = acc_raw[keep] * ACC_UNITS[spec["acc"]["unit"]]
             gyr = gyr_raw[keep] * GYR_UNITS[spec["gyr"]["unit"]]

@@ -258,8 +258,12 @@ def build_trial(chosen: dict[str, RawStream], rate_hz: float | None = None,
         if s.quat_wxyz is not None:
             quat = resample_slerp(s.time_s, s.quat_wxyz, grid)
             quat[nan] = np.nan
-        sensors[seg] = SensorRecording(acc=lin(s.acc), gyr=lin(s.gyr),
-                                       mag=None if s.mag is None else lin(s.mag), quat_wxyz=quat)
+        rec = SensorRecording(acc=lin(s.acc), gyr=lin(s.gyr), mag=None if s.mag is None else lin(s.mag),
+                              quat_wxyz=quat)
+        sensors[seg] = rec
+        # the NaN rows as written (gaps, NaN in the source, a grid past its span), not just the long gaps'
+        written = [a for a in (rec.acc, rec.gyr, rec.mag, rec.quat_wxyz) if a is not None]
+        gaps.nan_samples = int(np.sum(~np.all(np.isfinite(np.hstack(written)), axis=1)))
         report.sensors.append(SensorImport(
             segment=seg, sensor_id=s.sensor_id, file=str(s.source), layout=s.layout,
             source_rate_hz=round(1.0 / s.period_s, 6), source_samples=len(s.time_s),

@@ -220,6 +220,35 @@ def columns(path: Path, header: list[str], data: np.ndarray, names: tuple[str, .
     return data[:, [header.index(n) for n in names]]
 
 
+def refuse_empty_columns(path: Path, names: list[str], values: np.ndarray, what: str) -> None:
+    """Refuse columns that hold no number at all (every cell empty or NaN), naming them.
+
+    Parameters
+    ----------
+    path : Path
+    names : list of str
+        Column names, one per column of ``values``.
+    values : ndarray, shape (N, K)
+    what : str
+        What the columns should hold, for the message (e.g. ``"the time, acc and gyr values"``).
+
+    Raises
+    ------
+    InputError
+        Naming the empty column(s).
+    """
+    empty = [n for n, v in zip(names, np.asarray(values).T, strict=True) if not np.isfinite(v).any()]
+    if empty:
+        raise InputError(str(path), ", ".join(empty), f"{'column has' if len(empty) == 1 else 'columns have'} no "
+                         f"number in any of the {len(values)} rows (empty or NaN); expected {what}")
+
+
+def _refuse_empty_present(path: Path, header: list[str], data: np.ndarray, names: list[str], what: str) -> None:
+    """:func:`refuse_empty_columns` for those of ``names`` that are in the header."""
+    present = [n for n in names if n in header]
+    refuse_empty_columns(path, present, data[:, [header.index(n) for n in present]], what)
+
+
 def _drop_incomplete(time_s: np.ndarray, *arrays):
     keep = np.isfinite(time_s)
     return (time_s[keep],) + tuple(None if a is None else a[keep] for a in arrays)
@@ -280,6 +309,9 @@ def read_xsens_txt(path: Path) -> list[RawStream]:
             k, v = ln[2:].split(":", 1)
             meta[k.strip().lower()] = v.strip()
     header, data = read_table(path, idx, sniff_delimiter(lines[idx]))
+    _refuse_empty_present(path, header, data, ["SampleTimeFine" if "SampleTimeFine" in header else "PacketCounter",
+                                               *(f"{q}_{a}" for q in ("Acc", "Gyr") for a in XYZ)],
+                          "the time, Acc_* and Gyr_* values of every sample (Xsens MT Manager)")
     stf = columns(path, header, data, ("SampleTimeFine",), "Xsens MT Manager", required=False)
     pc = columns(path, header, data, ("PacketCounter",), "Xsens MT Manager", required=False)
     acc = columns(path, header, data, tuple(f"Acc_{a}" for a in XYZ), "Xsens MT Manager")
@@ -328,6 +360,10 @@ def read_dot_csv(path: Path) -> list[RawStream]:
             k, v = ln.split(":", 1)
             meta[k.strip().lower()] = v.strip(" ,")
     header, data = read_table(path, idx, ",")
+    _refuse_empty_present(path, header, data, ["SampleTimeFine", *(f"{q}_{a}" for q in ("Acc", "FreeAcc", "Gyr")
+                                                                   for a in XYZ), *(f"Quat_{c}" for c in "WXYZ")],
+                          "the time and the Quat_*, Acc_* (or FreeAcc_*) and Gyr_* values of every sample "
+                          "(Movella DOT)")
     name = "Movella DOT"
     stf = columns(path, header, data, ("SampleTimeFine",), name)[:, 0]
     pc = columns(path, header, data, ("PacketCounter",), name, required=False)

@@ -74,12 +74,22 @@ def kernel(func: F) -> F:
     """Mark ``func`` as a kernel (nopython, cached); see the module docstring."""
     if "njit" in _NUMBA:  # numba already in use: a dispatcher straight away
         k = Kernel(func)
-        k.dispatcher = _NUMBA["njit"](cache=True)(func)
+        k.dispatcher = _compiled(_NUMBA["njit"], func)
         _REGISTRY[k.key] = k
         return k.dispatcher
     k = Kernel(func)
     _REGISTRY[k.key] = k
     return k  # type: ignore[return-value]
+
+
+def _compiled(njit: Callable[..., Any], func: Callable[..., Any]) -> Any:
+    """numba's dispatcher of ``func``, cached on disk where numba can write (else compiled in every process)."""
+    try:
+        return njit(cache=True)(func)
+    except RuntimeError as exc:  # "cannot cache function ...: no locator available" (no writable place)
+        if "cannot cache" not in str(exc):
+            raise
+        return njit(func)
 
 
 def use_numba() -> None:
@@ -90,7 +100,7 @@ def use_numba() -> None:
 
     _NUMBA["njit"] = njit
     for k in _REGISTRY.values():
-        k.dispatcher = njit(cache=True)(k.py_func)
+        k.dispatcher = _compiled(njit, k.py_func)
     by_kernel = {id(k): k.dispatcher for k in _REGISTRY.values()}
     for name, module in list(sys.modules.items()):
         if not (name == "ckf_pin" or name.startswith("ckf_pin.")) or module is None:

@@ -301,7 +301,7 @@ def read_skeleton(path: str | Path, asf: str | Path | None = None, rate_hz: floa
 
 def _looks_like_bvh(path: Path) -> bool:
     try:
-        with path.open(errors="replace") as fh:
+        with path.open(encoding="utf-8-sig", errors="replace") as fh:
             return fh.readline().strip().upper() == "HIERARCHY"
     except OSError:
         return False

@@ -122,10 +122,11 @@ def fixed_axes_rotation(angles_rad: np.ndarray, order: str) -> np.ndarray:
 
 
 def _check_file(path: Path) -> list[str]:
+    """The lines of a text motion file (UTF-8; a leading byte-order mark is dropped)."""
     if not path.is_file():
         raise InputError(str(path), "file", "not found")
     try:
-        return path.read_text(errors="replace").splitlines()
+        return path.read_text(encoding="utf-8-sig", errors="replace").splitlines()
     except OSError as exc:
         raise InputError(str(path), "file", f"not readable: {exc}") from None
 

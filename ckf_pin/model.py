@@ -98,7 +98,8 @@ class SubjectModel:
         """Load a subject URDF (a free-flyer is added at the pelvis)."""
         path = Path(path)
         if not path.is_file():
-            raise ModelError(f"{path}: model file not found")
+            raise ModelError(f"{path}: " + ("is a directory; expected a subject URDF file" if Path(path).is_dir()
+                                            else "model file not found"))
         from .tomlfile import decode_utf8
 
         decode_utf8(path, path.read_bytes())  # refuse non-UTF-8 text (Pinocchio would read it silently)

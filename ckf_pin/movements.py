@@ -863,8 +863,12 @@ TABLE_I = ("walk", "figure-of-eight", "zig-zag", "5-minute-walk", "tug", "speeds
 DEFAULT_DURATION_S = {"5-minute-walk": 300.0, "figure-of-eight": 60.0, "zig-zag": 60.0, "walk-and-stand": 120.0}
 
 
+SYNTH_RATE_HZ = 100.0
+"""Sampling rate of synthetic trials unless given (``synth --rate``; a sweep's recipes), Hz."""
+
+
 def synthesize(movement: str, model: SubjectModel, duration_s: float | None = None, seed: int = 0,
-               rate_hz: float = 100.0, standing_start_s: float = 0.0, knee_non_hinge_deg: float = 0.0) -> Trial:
+               rate_hz: float = SYNTH_RATE_HZ, standing_start_s: float = 0.0, knee_non_hinge_deg: float = 0.0) -> Trial:
     """A reference-only trial of a movement, through the subject model.
 
     Parameters

@@ -26,12 +26,31 @@ ON_THE_SPOT = {"speedskater", "jumping-jacks", "high-knee-jog"}
 
 
 def read_table(path: Path) -> list[dict]:
-    with Path(path).open() as fh:
-        rows = list(csv.DictReader(fh))
-    for r in rows:
-        r["value"] = float(r["value"])
-        r["sigma_dist_m"] = float(r["sigma_dist_m"])
-        r["seed"] = int(r["seed"])
+    """The rows of a sweep's ``results.csv`` (numbers parsed).
+
+    Raises
+    ------
+    InputError
+        When a column the report needs is missing or a cell is not a number (naming row and column).
+    """
+    needed = ("trial", "movement", "group", "seed", "sigma_dist_m", "algorithm", "metric", "joint", "side", "value")
+    try:
+        with Path(path).open(newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in needed if c not in (reader.fieldnames or [])]
+            if missing:
+                raise InputError(str(path), missing[0], f"column missing; expected the columns {list(needed)} "
+                                 "that `ckf-pin sweep` writes (rerun the sweep)")
+            rows = list(reader)
+    except UnicodeDecodeError:
+        raise InputError(str(path), "file", "not UTF-8 text; expected the results.csv `ckf-pin sweep` writes") from None
+    for i, r in enumerate(rows, start=2):
+        for column, kind in (("value", float), ("sigma_dist_m", float), ("seed", int)):
+            try:
+                r[column] = kind(r[column])
+            except (TypeError, ValueError):
+                raise InputError(str(path), f"row {i}, column {column}", f"{r[column]!r}; expected a number "
+                                 "(rerun the sweep)") from None
     return rows
 
 
@@ -175,6 +194,11 @@ def ttd_markdown(table: Table, sigma: float) -> str:
     return "\n".join(lines)
 
 
+def _verdict(values: tuple[float, ...], verdict: str) -> str:
+    """``verdict``, or "not measured" when a number it rests on is missing (an algorithm or sigma not swept)."""
+    return verdict if all(np.isfinite(v) for v in values) else "not measured (the sweep lacks the cells)"
+
+
 def claims(table: Table) -> list[tuple[str, str, str]]:
     """(claim, verdict, numbers) for each qualitative claim of the paper."""
     out = []
@@ -186,7 +210,7 @@ def claims(table: Table) -> list[tuple[str, str, str]]:
         per = [(t, table.total("ckf-3imu", [t], s_hi), table.total("ckf-3imu+d", [t], s_hi)) for t in dyn]
         better = [t for t, a, b in per if b < a]
         out.append(("Dynamic movements improve even at sigma_dist = 0.2 m",
-                    "agrees" if d < c else "does not agree",
+                    _verdict((c, d), "agrees" if d < c else "does not agree"),
                     f"dynamic mean RMSE (bias removed) at {s_hi:g} m: C {c:.2f} deg, C+D {d:.2f} deg; C+D better on "
                     f"{len(better)} of {len(per)} dynamic movements ("
                     + ", ".join(f"{t} {a:.1f}->{b:.1f}" for t, a, b in per) + ")"))
@@ -198,7 +222,7 @@ def claims(table: Table) -> list[tuple[str, str, str]]:
         below = rlo - r0
         frac = below / total if total > 1e-9 else float("nan")
         out.append((f"The benefit of better distances plateaus near 0.05 m ({name})",
-                    "agrees" if np.isfinite(frac) and frac < 1 / 3 else "does not agree",
+                    _verdict((r0, rlo, rhi, frac), "agrees" if frac < 1 / 3 else "does not agree"),
                     f"C+D RMSE {r0:.2f} / {rlo:.2f} / {rhi:.2f} deg at sigma {s0:g} / {s_lo:g} / {s_hi:g} m: "
                     f"{100 * frac:.0f} % of the improvement from {s_hi:g} m to {s0:g} m comes below {s_lo:g} m "
                     "(criterion: under a third)"))
@@ -206,8 +230,8 @@ def claims(table: Table) -> list[tuple[str, str, str]]:
         c = table.total("ckf-3imu", walk, s_mid)
         d = table.total("ckf-3imu+d", walk, s_mid)
         out.append(("At sigma_dist = 0.1 m, walking is similar to CKF-3IMU",
-                    "agrees" if abs(d - c) <= 1.0 else ("does not agree: C+D is better" if d < c
-                                                        else "does not agree: C+D is worse"),
+                    _verdict((c, d), "agrees" if abs(d - c) <= 1.0 else (
+                        "does not agree: C+D is better" if d < c else "does not agree: C+D is worse")),
                     f"free-walk mean RMSE (bias removed) at {s_mid:g} m: C {c:.2f} deg, C+D {d:.2f} deg "
                     "(criterion for 'similar': within 1 deg); per trial: "
                     + ", ".join(f"{t} {table.total('ckf-3imu', [t], s_mid):.1f}/"

@@ -27,7 +27,8 @@ class GapSummary:
     interpolated_gaps, long_gaps : int
         Gaps of missing duration <= ``max_gap_s`` (interpolated) and longer (left NaN).
     interpolated_samples, nan_samples : int
-        Grid samples inside interpolated gaps and inside long gaps.
+        Grid samples inside interpolated gaps and inside long gaps (:func:`ckf_pin.imu_import.build_trial`
+        sets ``nan_samples`` to every grid sample left NaN, whatever the cause).
     longest_gap_s : float
         Longest missing duration, s (0 when there is no gap).
     """
@@ -53,13 +54,15 @@ def overlap_grid(starts_s: list[float], ends_s: list[float], rate_hz: float) -> 
     Returns
     -------
     ndarray, shape (M,)
-        Grid times, s, on the streams' clock (``t0 + k / rate_hz``).
+        Grid times, s, on the streams' clock (``t0 + k / rate_hz``), all within ``[t0, t1]``:
+        a last time that rounding puts up to 1e-3 sample past ``t1`` is set to ``t1`` (outside
+        the span :func:`resample_linear` and :func:`resample_slerp` return NaN).
     """
     t0, t1 = max(starts_s), min(ends_s)
     if t1 <= t0:
         return np.empty(0)
     n = int(np.floor((t1 - t0) * rate_hz + 1e-3)) + 1  # 1e-3 sample: clock rounding (epoch times)
-    return t0 + np.arange(n) / rate_hz
+    return np.minimum(t0 + np.arange(n) / rate_hz, t1)
 
 
 def gap_mask(t_src: np.ndarray, t_grid: np.ndarray, period_s: float, max_gap_s: float) -> tuple[np.ndarray, GapSummary]:

@@ -32,7 +32,7 @@ def usual_permissions(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_file(path: str | Path, keep_suffix: bool = False) -> Iterator[Path]:
+def atomic_file(path: str | Path, keep_suffix: bool = False, suffix: str | None = None) -> Iterator[Path]:
     """A temporary path beside ``path``; on success it replaces ``path``, on failure it is removed.
 
     Parameters
@@ -42,6 +42,9 @@ def atomic_file(path: str | Path, keep_suffix: bool = False) -> Iterator[Path]:
     keep_suffix : bool
         End the temporary name in ``path``'s suffix (for writers that pick the format from it,
         such as matplotlib's ``savefig``).
+    suffix : str, optional
+        End the temporary name in exactly this (for writers that append their own suffix
+        otherwise, such as ezc3d's ``.c3d``).
 
     Raises
     ------
@@ -52,8 +55,8 @@ def atomic_file(path: str | Path, keep_suffix: bool = False) -> Iterator[Path]:
     if not path.parent.is_dir():
         raise InputError(str(path), "output", f"directory {path.parent} does not exist")
     try:
-        suffix = f".tmp{path.suffix}" if keep_suffix else ".tmp"
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+        end = f".tmp{suffix}" if suffix is not None else f".tmp{path.suffix}" if keep_suffix else ".tmp"
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=end, dir=path.parent)
     except OSError as exc:
         raise InputError(str(path), "output", f"cannot write in {path.parent}: {exc.strerror}") from None
     os.close(fd)
@@ -91,6 +94,8 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), force: boo
     force : bool
         Allow replacing an existing output that is not an input.
     """
+    if str(path).strip() == "":  # Path("") is the current directory
+        raise InputError("command line", option, "empty; expected a file or directory name")
     out = Path(path)
     resolved = out.resolve()
     for item in inputs:

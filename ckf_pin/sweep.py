@@ -230,6 +230,12 @@ def _read_trial_spec(path: Path, i: int, t: object) -> TrialSpec:
         raise InputError(src, f"{where}.group", f"missing: {movement!r} is not in the paper's Table I, so its group "
                          "is not known; expected group = \"F\" (free walking) or \"D\" (dynamic)")
     duration = t.get("duration_s")
+    if duration is not None:
+        from .checks import check_synth_duration
+        from .movements import SYNTH_RATE_HZ
+
+        check_synth_duration(src, f"{where}.duration_s",
+                             as_number(src, f"{where}.duration_s", duration, positive=True, unit="s"), SYNTH_RATE_HZ)
     model = t.get("model")
     return TrialSpec(
         name=as_string(src, f"{where}.name", t.get("name", movement)), movement=movement,
@@ -403,7 +409,32 @@ def check_jobs(n_jobs: object, source: str = "run_sweep", field_name: str = "n_j
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or (n_jobs < 1 and n_jobs != -1):
         raise InputError(source, field_name,
                          f"expected a positive number of worker processes or -1 (all cores), got {n_jobs!r}")
+    most = max(MAX_JOBS_PER_CORE * (os.cpu_count() or 1), MAX_JOBS_PER_CORE)
+    if n_jobs > most:
+        raise InputError(source, field_name, f"{n_jobs} worker processes on {os.cpu_count()} cores; expected at "
+                         f"most {most} (each process needs about 0.5 GB; -1 uses every core)")
     return n_jobs
+
+
+MAX_JOBS_PER_CORE = 4
+"""More local worker processes than this per core is refused (each holds numba, Pinocchio and a trial)."""
+
+
+def check_scheduler(address: object, source: str = "run_sweep", field_name: str = "scheduler") -> str:
+    """A Dask scheduler address, ``SCHEME://HOST:PORT`` (e.g. ``tcp://127.0.0.1:8786``).
+
+    Raises
+    ------
+    InputError
+        For anything else (checked before connecting).
+    """
+    import re
+
+    network = r"(tcp|tls|ws|wss|ucx)://[^\s/:]+:[0-9]{1,5}"  # a port is needed: none means no connection
+    if not isinstance(address, str) or not re.fullmatch(rf"{network}|inproc://\S+", address):
+        raise InputError(source, field_name, f"expected a Dask scheduler address such as tcp://127.0.0.1:8786, "
+                         f"got {address!r}")
+    return address
 
 
 def run_sweep(experiment: Experiment, output: str | Path, n_jobs: int = -1, scheduler: str | None = None,
@@ -438,13 +469,18 @@ def run_sweep(experiment: Experiment, output: str | Path, n_jobs: int = -1, sche
     """
     if scheduler is None:
         check_jobs(n_jobs)
+    else:
+        check_scheduler(scheduler, "sweep", "--scheduler")
     output = Path(output)
     fp = experiment_fingerprint(experiment)
     code = code_fingerprint() if code is None else code
     prints = {spec: fingerprint(spec) for spec in experiment.trials}
     keyed = [(cell.key(prints[cell.trial], code), cell) for cell in experiment.cells()]
     _refuse_other_experiment(output, experiment, fp)  # before writing anything
-    output.mkdir(parents=True, exist_ok=True)
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(str(output), "--output", f"cannot write: {exc.strerror}") from None
     with _sweep_lock(output / LOCK_FILE):
         _refuse_other_experiment(output, experiment, fp)  # again, now that no other sweep can write
         return _run_locked(experiment, output, fp, code, keyed, n_jobs, scheduler, progress)
@@ -508,7 +544,14 @@ def _finished(path: Path, key: str) -> bool:
 def _refuse_other_experiment(output: Path, experiment: Experiment, fp: str) -> None:
     """Raise unless ``output`` is new or holds this experiment (same :func:`experiment_fingerprint`)."""
     path = output / "experiment.json"
+    if str(output) == "":
+        raise InputError("command line", "--output", "empty; expected a sweep directory")
     if not path.is_file():
+        if output.is_dir() and any(p.name != LOCK_FILE for p in output.iterdir()):
+            raise InputError(str(output), "--output", "not empty and not a sweep directory (no experiment.json); "
+                             "expected a new or empty directory, or one an earlier sweep of this experiment wrote")
+        if output.exists() and not output.is_dir():
+            raise InputError(str(output), "--output", "exists and is not a directory")
         return
     stored = _read_json(path)
     this = f"experiment {experiment.name!r} ({experiment.source or 'no file'}, fingerprint {fp})"

@@ -6,7 +6,9 @@ and writes them with pyarrow's multithreaded CSV reader and writer, or as
 Parquet (chosen by the file's suffix, :func:`table_format`), behind the
 checks of the trial format: a missing file, an empty header, ragged rows and
 cells that are not numbers are refused with the file, the row (1 = the header
-line) and the column named. Empty cells (and ``nan``, ``NaN``) are NaN; NaN is
+line) and the column named; so are binary data (a Parquet file named ``.csv``)
+and CR-only line endings, from the first block of the file. Header names may be
+double-quoted. Empty cells (and ``nan``, ``NaN``) are NaN; NaN is
 written as an empty CSV cell. Floats are written with the shortest decimal
 that reads back to the same double, so a CSV round trip is exact, as a Parquet
 one is.
@@ -58,12 +60,58 @@ def _check_file(path: Path) -> None:
         raise InputError(str(path), "file", "not found")
 
 
+_SNIFF_BYTES = 1 << 16
+"""Bytes at the start of a CSV checked for binary data and CR-only line endings."""
+
+
+def check_csv_text(path: str | Path, head: bytes) -> None:
+    """Refuse a "CSV" whose first bytes are binary data or end their lines with CR alone.
+
+    Parameters
+    ----------
+    path : path
+        The file, for the message.
+    head : bytes
+        Its first bytes (a block of up to 64 KiB is enough).
+
+    Raises
+    ------
+    InputError
+        Parquet bytes (``PAR1``) or NUL bytes, or CR-only line endings (classic Mac OS).
+    """
+    if head.startswith(b"PAR1"):
+        raise InputError(str(path), "file", "binary data, not CSV text: a Parquet file (it starts with PAR1); "
+                         "name it .parquet")
+    if b"\0" in head:
+        raise InputError(str(path), "file", "binary data (NUL bytes), not CSV text; expected UTF-8 text with "
+                         "comma-separated columns (a Parquet file? name it .parquet)")
+    if b"\r" in head and b"\n" not in head:
+        raise InputError(str(path), "line endings", "lines end with CR alone (classic Mac OS); expected LF or "
+                         "CRLF line endings (convert the file, e.g. tr '\\r' '\\n' < in.csv > out.csv)")
+
+
+def _header_name(cell: str) -> str:
+    """A header cell without its surrounding space and double quotes (a doubled quote inside is one quote)."""
+    name = cell.strip()
+    if len(name) >= 2 and name[0] == name[-1] == '"':
+        name = name[1:-1].replace('""', '"').strip()
+    return name
+
+
 def _csv_header(path: Path) -> tuple[list[str], int]:
-    """Column names of a CSV's first line, and the byte length of that line."""
+    """Column names of a CSV's first line (double quotes around a name are dropped), and the byte length of that line.
+
+    Raises
+    ------
+    InputError
+        An empty file, binary data or CR-only line endings (:func:`check_csv_text`).
+    """
     with path.open("rb") as fh:
+        check_csv_text(path, fh.read(_SNIFF_BYTES))
+        fh.seek(0)
         line = fh.readline()
     text = line.decode("utf-8-sig", errors="replace")
-    header = [h.strip() for h in text.strip().split(",")]
+    header = [_header_name(h) for h in text.strip().split(",")]
     if not header or header == [""]:
         raise InputError(str(path), "header", "empty file; expected a header line of column names")
     return header, len(line)

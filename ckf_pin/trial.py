@@ -635,7 +635,7 @@ def read_reference(path: Path, rate_hz: float | None = None,
 
     header, data = read_table(path, max_rows=max_rows)
     time_s = _columns(path, header, data, ("time_s",))[:, 0]
-    if rate_hz is not None:
+    if rate_hz is not None and max_rows is None:  # a few first rows say nothing of the median step
         _check_time(path, time_s, rate_hz)
     else:
         _check_increasing(path, time_s)
@@ -644,6 +644,7 @@ def read_reference(path: Path, rate_hz: float | None = None,
     if np.any(~np.isfinite(pts)):
         row = int(np.flatnonzero(~np.all(np.isfinite(pts), axis=1))[0]) + 2
         raise InputError(str(path), f"row {row}", "missing joint position; the reference must be complete")
+    _check_point_unit(path, pts.reshape(-1, len(POINTS), 3))
     quats = _columns(path, header, data, SEGMENT_COLUMNS).reshape(-1, len(SEGMENTS), 4)
     for i, seg in enumerate(SEGMENTS):
         quats[:, i] = _check_unit_quaternions(path, f"{seg}_quat_w..z", quats[:, i])
@@ -653,6 +654,26 @@ def read_reference(path: Path, rate_hz: float | None = None,
             raise InputError(str(path), ", ".join(FLAG_COLUMNS), "expected 0 or 1")
         flags = flags.astype(bool)
     return time_s, Reference(pts.reshape(-1, len(POINTS), 3), quat_wxyz_to_matrix(quats), flags)
+
+
+THIGH_RANGE_M = (0.1, 1.0)
+"""A reference's median hip-knee distance must lie here: outside, its positions are not in metres."""
+
+
+def _check_point_unit(path: Path, points: np.ndarray) -> None:
+    """Refuse joint positions whose thighs are not of human length in metres (millimetres, centimetres)."""
+    def thigh(side: str) -> float:
+        hip, knee = points[:, POINTS.index(f"{side}_hip")], points[:, POINTS.index(f"{side}_knee")]
+        return float(np.median(np.linalg.norm(hip - knee, axis=1)))
+
+    lengths = [thigh(s) for s in ("left", "right")]
+    lo, hi = THIGH_RANGE_M
+    for side, length in zip(("left", "right"), lengths, strict=True):
+        if not lo <= length <= hi:
+            hint = " (millimetres? positions are in metres)" if length > 100 * lo else (
+                " (centimetres? positions are in metres)" if length > 10 * lo else "")
+            raise InputError(str(path), f"{side}_hip_*, {side}_knee_*", f"the {side} thigh (hip to knee) is "
+                             f"{length:.4g} m; expected {lo:g} to {hi:g} m{hint}")
 
 
 def read_events(path: Path) -> Events:

@@ -211,6 +211,36 @@ def case(id_: str, argv: list[str], *expect: str, setup: Callable[[Path], None] 
 
 
 # ---- 1. nothing lost: outputs over inputs, existing outputs, unusable output places
+case("calibrate-knee-fit-over-trial-toml", ["calibrate", "--height", "1.75", "--sex", "male", "--knee-alignment-from",
+                                            T, "-o", f"{T}/trial.toml", "--force"], "trial.toml", "would overwrite")
+case("sweep-into-a-foreign-directory", ["sweep", "{ws}/exp.toml", "-o", "{ws}/notes", "--no-progress"], "notes",
+     "not a sweep directory", setup=write_text("notes/results.csv", "mine\n"))
+case("batch-into-a-foreign-directory", ["batch", T, "-o", "{ws}/notes", "--no-progress"], "notes",
+     "not a batch results directory", setup=write_text("notes/summary.csv", "mine\n"))
+case("batch-into-a-trial-of-the-study", ["batch", "{ws}", "-o", f"{T}/results", "--no-progress"], "results",
+     "inside the study's trial")
+case("run-empty-output", ["run", T, "-o", ""], "--output", "empty")
+case("synth-empty-output", ["synth", "walk", "--model", M, "-o", ""], "--output", "empty")
+case("calibrate-empty-output", ["calibrate", "--height", "1.75", "--sex", "male", "-o", ""], "--output", "empty")
+case("import-c3d-a-directory", ["import-c3d", "{ws}/models", "-o", "{ws}/c"], "models", "is a directory")
+case("run-model-a-directory", ["run", T, "--model", "{ws}/models", "-o", "{ws}/new.csv"], "models", "is a directory")
+case("sweep-empty-output", ["sweep", "{ws}/exp.toml", "-o", "", "--no-progress"], "--output", "empty")
+case("sweep-bad-scheduler", ["sweep", "{ws}/exp.toml", "-o", "{ws}/res", "--scheduler", "notaurl"], "--scheduler",
+     "tcp://127.0.0.1:8786")
+case("batch-bad-scheduler", ["batch", T, "-o", "{ws}/res", "--scheduler", "tcp://127.0.0.1"], "--scheduler")
+case("sweep-too-many-jobs", ["sweep", "{ws}/exp.toml", "-o", "{ws}/res", "-j", "1000"], "--jobs", "at most")
+case("synth-negative-seed", ["synth", "walk", "--model", M, "--seed", "-1", "-o", "{ws}/s"], "--seed", "integer >= 0")
+case("simulate-negative-seed", ["simulate", T, "--seed", "-1", "-o", "{ws}/s"], "--seed", "integer >= 0")
+case("plot-without-image-suffix", ["plot", E, "-o", "{ws}/angles"], "angles", ".png")
+case("calibrate-sensors-tilt-nan", ["calibrate-sensors", T, "-o", "{ws}/m.toml", "--pelvis-tilt-deg", "nan"],
+     "--pelvis-tilt-deg")
+case("calibrate-sensors-tilt-1000", ["calibrate-sensors", T, "-o", "{ws}/m.toml", "--pelvis-tilt-deg", "1000"],
+     "--pelvis-tilt-deg")
+case("calibrate-sensors-static-too-short", ["calibrate-sensors", T, "-o", "{ws}/m.toml", "--static-seconds", "0.5"],
+     "--static-seconds", "at least 1")
+case("report-no-finished-cell", ["report", "{ws}/sw", "-o", "{ws}/rep"], "cells", "finished cell", setup=both(
+    write_text("sw/results.csv", "trial,movement\nx,y\n"), write_text("sw/experiment.json", '{"cells": []}'),
+    write_text("sw/cells/.keep", "")))
 case("run-over-sensor-file", ["run", T, "-o", f"{T}/pelvis.csv", "--force"], "pelvis.csv", "would overwrite the input")
 case("run-over-trial-toml", ["run", T, "-o", f"{T}/trial.toml", "--force"], "trial.toml", "would overwrite the input")
 case("run-over-distances", ["run", T, "-o", f"{T}/distances.csv", "--force"], "distances.csv", "would overwrite")
@@ -371,6 +401,12 @@ case("csv-header-only", RUN, "pelvis.csv", "no data rows", setup=edit_rows(P, la
 case("csv-missing-column", RUN, "pelvis.csv", "gyr_z", "column missing", setup=edit_rows(
     P, lambda ls: [",".join(c for i, c in enumerate(r.split(",")) if i != ls[0].split(",").index("gyr_z"))
                    for r in ls]))
+POINT_XYZ = tuple(f"{p}_{a}" for p in ("mid_pelvis", "left_hip", "left_knee", "left_ankle", "right_hip",
+                                        "right_knee", "right_ankle") for a in "xyz")
+case("estimate-shifted-in-time", EVAL, "est.csv", "time_s (row 2)", "same clock", setup=map_column(
+    "est.csv", ("time_s",), lambda v: v + 5.0))
+case("reference-in-mm", EVAL, "reference.csv", "left_hip_*, left_knee_*", "millimetres", setup=map_column(
+    "trial/reference.csv", POINT_XYZ, lambda v: v * 1000.0))
 case("csv-dead-sensor", RUN, "left_shank.csv", "gyr_x, gyr_y, gyr_z", "constant", setup=map_column(
     "trial/left_shank.csv", ("gyr_x", "gyr_y", "gyr_z"), lambda v: np.zeros_like(v) + 0.01))
 case("csv-dead-acc", RUN, "right_shank.csv", "acc_x, acc_y, acc_z", "constant", setup=map_column(
@@ -444,6 +480,9 @@ for id_, old, new, expect in (
         ("not-xml", "<robot", "robot", "bad.urdf"),
         ("missing-joint", 'name="left_knee_flexion"', 'name="left_knee_flex"', "left_knee_flexion")):
     case(f"urdf-{id_}", BAD, "bad.urdf", expect, setup=model_variant(old, new))
+case("urdf-hips-swapped", BAD, "bad.urdf", "left_hip position", setup=write_text(
+    "bad.urdf", TEMPLATE.replace("0.0 0.087325 0.0", "@").replace("0.0 -0.087325 0.0", "0.0 0.087325 0.0")
+    .replace("@", "0.0 -0.087325 0.0")))
 case("urdf-pelvis-2m", BAD, "bad.urdf", "pelvis width", setup=write_text(
     "bad.urdf", TEMPLATE.replace("0.087325", "1.0")))
 case("urdf-not-utf8", BAD, "bad.urdf", setup=lambda ws: (ws / "bad.urdf").write_bytes(
@@ -488,6 +527,8 @@ for id_, text, expect in (
         ("settings-unknown", '[settings]\nfoo = 1\n' + TRIAL_TABLE, "settings.foo"),
         ("no-trials", 'seeds = [0]\n', "trials"),
         ("duration-bool", TRIAL_TABLE.replace("3.0", "true"), "trials[0].duration_s"),
+        ("duration-too-short", TRIAL_TABLE.replace("3.0", "0.05"), "trials[0].duration_s"),
+        ("duration-too-long", TRIAL_TABLE.replace("3.0", "1e9"), "trials[0].duration_s"),
         ("sigma-mm", 'sigma_dist_m = [20.0]' + TRIAL_TABLE, "sigma_dist_m[0]"),
         ("movement-without-group", TRIAL_TABLE.replace('"walk"', '"turn-180"'), "trials[0].group")):
     case(f"experiment-{id_}", SW, "e.toml", expect, setup=write_text("e.toml", text))

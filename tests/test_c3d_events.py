@@ -138,3 +138,27 @@ def test_events_csv_refusals(tmp_path):
     path.write_text("time_s,side,event\n0.9,right,foot_off\n0.5,left,foot_strike\n")
     ev = read_events(path)
     assert list(ev.time_s) == [0.5, 0.9] and ev.side == ("left", "right")  # sorted by time
+
+
+def test_a_gap_inside_the_recording_is_filled_when_short_and_refused_when_long(gaitalytics_c3d, tmp_path):
+    """A needed point missing inside the recording: 5 frames (0.05 s) are interpolated and every frame is kept;
+    30 frames (0.3 s) are refused naming the point and the frames (the longest complete run is never kept
+    silently)."""
+    import ezc3d
+
+    full = read_c3d(gaitalytics_c3d)
+    for frames, refused in ((5, False), (30, True)):
+        c3d = ezc3d.c3d(str(gaitalytics_c3d))
+        labels = [s.strip() for s in c3d["parameters"]["POINT"]["LABELS"]["value"]]
+        points = c3d["data"]["points"]
+        points[:3, labels.index("LFEO"), 500:500 + frames] = np.nan
+        c3d["data"]["points"] = points
+        path = tmp_path / f"gap{frames}.c3d"
+        c3d.write(str(path))
+        if refused:
+            with pytest.raises(InputError, match=r"LFEO.*frames 501-530"):
+                read_c3d(path)
+        else:
+            got = read_c3d(path)
+            assert len(got.time_s) == len(full.time_s)
+            np.testing.assert_allclose(got.time_s, full.time_s)

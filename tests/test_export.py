@@ -297,3 +297,21 @@ def test_bad_input_exits_2_naming_file_field_and_expectation(exported, tmp_path,
 
 def test_segments_constant_matches_the_export_bodies():
     assert set(IMU_BODIES.values()) == set(SEGMENTS)
+
+
+def test_a_c3d_output_with_an_upper_case_suffix_is_written_whole(tmp_path):
+    """ezc3d appends .c3d to a name that does not end in it: the temporary name must end in .c3d exactly."""
+    import shutil
+
+    from ckf_pin.examples import example_path
+
+    trial = tmp_path / "trial"
+    shutil.copytree(example_path("treadmill_walk"), trial)
+    est = tmp_path / "est.csv"
+    assert main(["run", str(trial), "--algorithm", "ckf-3imu", "--causal", "-o", str(est), "--no-progress"]) == 0
+    for name in ("walk.C3D", "walk.c3d"):
+        out = tmp_path / name
+        assert main(["export", str(est), "-o", str(out)]) == 0
+        assert out.stat().st_size > 1000
+        assert ezc3d.c3d(str(out))["data"]["points"].shape[2] == 1206  # every frame of the walk
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file left

@@ -84,12 +84,21 @@ def test_failing_cell_is_recorded_and_others_finish(tmp_path):
     assert "Failed cells: 8" in (tmp_path / "rep" / "README.md").read_text()
 
 
-def test_report_numbers_equal_evaluate_on_the_cell_alone(experiment, tmp_path):
+def test_report_numbers_equal_evaluate_on_the_cell_alone(experiment, tmp_path, capsys):
     out = tmp_path / "res"
     assert main(["sweep", str(experiment), "-o", str(out), "--no-progress"]) == 0
     assert main(["report", str(out), "-o", str(tmp_path / "rep")]) == 0
     for name in ("README.md", "movements.png", "sigma.png", "sample_trial.png", "ttd.md"):
         assert (tmp_path / "rep" / name).is_file()
+    # a damaged results.csv is refused, naming the file and the column (a report of a healthy one follows)
+    good = (out / "results.csv").read_text()
+    for damaged, field in (("trial,movement\nx,y\n", "group"), (good.replace(",0.05,", ",abc,", 1), "sigma_dist_m")):
+        (out / "results.csv").write_text(damaged)
+        capsys.readouterr()
+        assert main(["report", str(out), "-o", str(tmp_path / "rep2")]) == 2
+        err = capsys.readouterr().err
+        assert "results.csv" in err and field in err and "Traceback" not in err
+    (out / "results.csv").write_text(good)
     results, _ = load_results(out)
     cell = next(r for r in results if r["cell"]["trial"]["movement"] == "jog"
                 and r["cell"]["sigma_dist_m"] == 0.05 and r["cell"]["seed"] == 1)
@@ -215,3 +224,17 @@ def test_modes_are_cells_of_their_own_and_the_report_picks_one(tmp_path, capsys)
     bad.write_text(path.read_text().replace('"causal", "smoothed"', '"causal", "offline"'))
     assert main(["sweep", str(bad), "-o", str(tmp_path / "res2")]) == 2
     assert "modes[1]" in capsys.readouterr().err
+
+
+def test_a_claim_without_its_numbers_is_not_judged():
+    """A sweep of CKF-3IMU alone has no C+D numbers: the walking claim is "not measured", not "C+D is worse"."""
+    from ckf_pin.report import JOINTS, Table, claims
+
+    rows = [{"algorithm": "ckf-3imu", "trial": "walk", "movement": "walk", "group": "F", "sigma_dist_m": 0.1,
+             "metric": "rmse_bias_removed_deg", "joint": joint, "side": "mean", "value": 5.0, "seed": 0}
+            for joint, _ in JOINTS]
+    verdicts = {claim: verdict for claim, verdict, _ in claims(Table(rows))}
+    assert verdicts["At sigma_dist = 0.1 m, walking is similar to CKF-3IMU"].startswith("not measured")
+    both = rows + [{**r, "algorithm": "ckf-3imu+d", "value": 9.0} for r in rows]
+    verdicts = {claim: verdict for claim, verdict, _ in claims(Table(both))}
+    assert verdicts["At sigma_dist = 0.1 m, walking is similar to CKF-3IMU"] == "does not agree: C+D is worse"
