@@ -624,6 +624,28 @@ def test_disk_full_keeps_the_previous_output(workspace, tmp_path):
     assert signal.SIGXFSZ  # the limit above is POSIX's
 
 
+def test_sigterm_during_a_write_leaves_the_previous_output_and_no_partial_file(workspace, tmp_path):
+    """SIGTERM (a job scheduler, `kill`) unwinds like Ctrl-C: exit 143, the old estimate intact, no temporary file.
+    The signal is sent from inside the writer, after its first rows, so it lands mid-write every time."""
+    ws = tmp_path / "ws"
+    shutil.copytree(workspace, ws)
+    before = snapshot(tmp_path)
+    code = ("import os, signal, sys\n"
+            "from ckf_pin import tableio\n"
+            "original = tableio.TableWriter.write\n"
+            "def write(self, columns):\n"
+            "    original(self, columns)\n"
+            "    os.kill(os.getpid(), signal.SIGTERM)\n"
+            "tableio.TableWriter.write = write\n"
+            "from ckf_pin.cli import main\n"
+            f"sys.exit(main(['run', {str(ws / 'trial')!r}, '--algorithm', 'ckf-3imu', '--causal', '--no-progress', "
+            f"'-o', {str(ws / 'est.csv')!r}, '--force']))\n")
+    proc = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 143, proc.stderr
+    assert "terminated" in proc.stderr and "Traceback" not in proc.stderr
+    assert snapshot(tmp_path) == before
+
+
 def test_simulate_in_place_keeps_a_relative_model_valid(workspace, tmp_path, capsys):
     """`[subject] model = "../models/subject.urdf"` stays as written, the reference is not rewritten."""
     ws = tmp_path / "ws"
