@@ -409,6 +409,36 @@ def _arrow_table(columns: Mapping[str, np.ndarray], nan_as_null: bool) -> pa.Tab
     return pa.Table.from_arrays(arrays, names=list(columns))
 
 
+CSV_PIECE_ROWS = 8192
+"""Rows formatted per piece of a CSV write; pieces are formatted on two threads (pyarrow releases the GIL)."""
+
+
+def _write_csv_rows(table: Any, fh: IO[bytes]) -> None:
+    """Append a table's rows (no header) to a CSV file, formatting pieces on two threads, in order.
+
+    Formatting numbers is most of the time of a CSV write; the pieces' bytes
+    are exactly what one ``pyarrow.csv.write_csv`` of the whole table writes.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    options = pcsv.WriteOptions(include_header=False, batch_size=CSV_PIECE_ROWS)
+    n = table.num_rows
+    if n <= 2 * CSV_PIECE_ROWS:
+        pcsv.write_csv(table, fh, options)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    def piece(lo: int) -> Any:
+        sink = pa.BufferOutputStream()
+        pcsv.write_csv(table.slice(lo, CSV_PIECE_ROWS), sink, options)
+        return sink.getvalue()
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for buf in pool.map(piece, range(0, n, CSV_PIECE_ROWS)):
+            fh.write(memoryview(buf))
+
+
 class TableWriter:
     """Write a table chunk by chunk (CSV or Parquet by suffix), atomically.
 
@@ -467,10 +497,9 @@ class TableWriter:
         if self._pq is not None:
             self._pq.write_table(table, row_group_size=self.row_group_rows)
         else:
-            import pyarrow.csv as pcsv
 
             assert self._fh is not None
-            pcsv.write_csv(table, self._fh, pcsv.WriteOptions(include_header=False, batch_size=8192))
+            _write_csv_rows(table, self._fh)
         self.rows += table.num_rows
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
