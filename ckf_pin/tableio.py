@@ -497,7 +497,6 @@ class TableWriter:
         if self._pq is not None:
             self._pq.write_table(table, row_group_size=self.row_group_rows)
         else:
-
             assert self._fh is not None
             _write_csv_rows(table, self._fh)
         self.rows += table.num_rows
