@@ -213,6 +213,10 @@ def resolve_map(mapping: dict[str, str], streams: list[RawStream]) -> dict[str, 
 
 
 # --------------------------------------------------------------------------- import
+MIN_IMU_RATE_HZ, MAX_IMU_RATE_HZ = 10.0, 10000.0
+"""Sampling rates of IMU recordings accepted for gait, Hz (outside: a wrong time unit, most likely)."""
+
+
 def build_trial(chosen: dict[str, RawStream], rate_hz: float | None = None,
                 max_gap_s: float = DEFAULT_MAX_GAP_S, name: str = "", movement: str = "") -> tuple[Trial, ImportReport]:
     """Resample the three streams onto their common grid.
@@ -234,10 +238,19 @@ def build_trial(chosen: dict[str, RawStream], rate_hz: float | None = None,
     """
     if max_gap_s < 0:
         raise InputError("--max-gap-s", str(max_gap_s), "expected a duration >= 0 (s)")
+    for s in chosen.values():
+        source_hz = 1.0 / s.period_s
+        if not MIN_IMU_RATE_HZ <= source_hz <= MAX_IMU_RATE_HZ:
+            raise InputError(str(s.source), "time", f"sensor {s.sensor_id} is sampled at {source_hz:.4g} Hz (median "
+                             f"step {s.period_s:.4g} s); expected {MIN_IMU_RATE_HZ:g} to {MAX_IMU_RATE_HZ:g} Hz for "
+                             "gait: is the time column's unit right (s, ms, us)?")
     if rate_hz is None:
         rate_hz = min(round(1.0 / s.period_s, 6) for s in chosen.values())
     if not rate_hz > 0:
         raise InputError("--rate", str(rate_hz), "expected a positive rate (Hz)")
+    if not MIN_IMU_RATE_HZ <= rate_hz <= MAX_IMU_RATE_HZ:
+        raise InputError("command line", "--rate", f"{rate_hz:g} Hz; expected {MIN_IMU_RATE_HZ:g} to "
+                         f"{MAX_IMU_RATE_HZ:g} Hz")
     grid = overlap_grid([s.time_s[0] for s in chosen.values()], [s.time_s[-1] for s in chosen.values()], rate_hz)
     if len(grid) < 2:
         spans = {seg: (round(float(s.time_s[0]), 3), round(float(s.time_s[-1]), 3)) for seg, s in chosen.items()}

@@ -6,7 +6,8 @@ Called from Python, a kernel runs the ahead-of-time build of the same source
 this source, these library versions and these argument types; a run then never
 imports numba, whose import and cache loading cost about 0.9 s of every
 ``ckf-pin run``. Otherwise (no build, an edited source, other argument types,
-or ``CKF_PIN_KERNELS=jit``) numba compiles the kernel on first use, as before.
+``CKF_PIN_KERNELS=jit``, or ``NUMBA_DISABLE_JIT=1`` for plain Python) numba
+compiles the kernel on first use, as before.
 Both are numba's compilation of the same Python source: results are identical
 (tests/test_kernels.py).
 
@@ -157,8 +158,8 @@ def _load() -> tuple[Any, dict[str, list[dict]]] | None:
     if "loaded" in _AOT:
         return _AOT["loaded"]
     _AOT["loaded"] = None
-    if os.environ.get(ENV_MODE, "").lower() == "jit":
-        return None
+    if os.environ.get(ENV_MODE, "").lower() == "jit" or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        return None  # asked for numba, or for plain Python (debugging)
     name = build_name(source_tag())
     directory = kernel_dir()
     manifest = directory / f"{name}.json"

@@ -549,6 +549,8 @@ for id_, text, expect in (
         ("column-number", COLS.replace('column = "t"', 'column = 1'), "time.column"),
         ("rate-not-the-files", 'rate_hz = 50.0\n' + COLS, "rate_hz")):
     case(f"column-map-{id_}", IMP, "cm.toml", expect, setup=write_text("imu/cm.toml", text))
+case("column-map-time-unit-wrong", IMP, "a.csv", "time", "unit right", setup=write_text(
+    "imu/cm.toml", COLS.replace('column = "t"', 'column = "t"\nunit = "ms"')))
 MAPT = ["import-imu", "{ws}/imu/a.csv", "{ws}/imu/b.csv", "{ws}/imu/c.csv", "--columns", "{ws}/imu/cols.toml",
         "--map", "{ws}/imu/m.toml", "-o", "{ws}/ii"]
 case("map-unknown-segment", MAPT, "m.toml", "pelvic", setup=write_text(
