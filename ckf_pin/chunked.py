@@ -370,12 +370,12 @@ class _Window:
 
 def _orientations(chunk: _Chunk, online: dict, rate: float) -> dict[str, np.ndarray]:
     """Sensor-to-world rotations of a chunk: the stated quaternions, else VQF's causal filter (state carried)."""
-    from vqf import VQF
-
     out = {}
     for s in SENSORS:
         quat = chunk.quat[s]
         if quat is None:
+            from vqf import VQF  # only for trials without orientations (its import costs 10 ms)
+
             if s not in online:
                 online[s] = VQF(1.0 / rate)  # as orientation_from_imu(mode="online")
             mag = chunk.mag[s]

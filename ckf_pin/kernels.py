@@ -130,12 +130,16 @@ def kernel_dir() -> Path:
 
 
 def _version(package: str) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version(package)
-    except PackageNotFoundError:
+    """A package's version text, from its ``_version.py`` or ``__init__.py`` bytes (without importing it or
+    importlib.metadata, which costs 15 ms of every run)."""
+    spec = importlib.util.find_spec(package)
+    if spec is None or spec.origin is None:
         return "none"
+    folder = Path(spec.origin).parent
+    for name in ("_version.py", "__init__.py"):
+        if (folder / name).is_file():
+            return hashlib.sha256((folder / name).read_bytes()).hexdigest()[:16]
+    return "unknown"
 
 
 def source_tag() -> str:
