@@ -1142,7 +1142,7 @@ def _batch_parser(p: argparse.ArgumentParser) -> None:
 @command("build-kernels")
 def _build_kernels_parser(p: argparse.ArgumentParser) -> None:
     p.description = ("Compile the filter's numba kernels ahead of time for this installation, so that runs "
-                     "need not import numba (about 0.9 s less per run; results are identical). Without a build "
+                     "need not import numba (about 0.6 s less per run; results are identical). Without a build "
                      "numba compiles on first use, as before; a build for an older source is never used. Needs a "
                      "C compiler.")
     p.add_argument("--status", action="store_true", help="only say which build this installation would use")

@@ -4,7 +4,7 @@
 Called from Python, a kernel runs the ahead-of-time build of the same source
 (``ckf-pin build-kernels``, :mod:`ckf_pin.kernel_build`) when one exists for
 this source, these library versions and these argument types; a run then never
-imports numba, whose import and cache loading cost about 0.9 s of every
+imports numba, whose import and cache loading cost about 0.6 s of every
 ``ckf-pin run``. Otherwise (no build, an edited source, other argument types,
 ``CKF_PIN_KERNELS=jit``, or ``NUMBA_DISABLE_JIT=1`` for plain Python) numba
 compiles the kernel on first use, as before.
