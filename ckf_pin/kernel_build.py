@@ -15,7 +15,6 @@ platform's compiler).
 from __future__ import annotations
 
 import os
-import shutil
 import sys
 import tempfile
 import time
@@ -101,13 +100,17 @@ def build_kernels(directory: Path | None = None, progress: bool = True) -> Path:
     from numba.pycc import CC
 
     t0 = time.perf_counter()
-    os.environ[kernels.ENV_MODE] = "jit"  # record through numba, whatever build exists
+    previous = os.environ.get(kernels.ENV_MODE)
+    os.environ[kernels.ENV_MODE] = "jit"  # exercise numba, whatever build exists
     kernels.reset()
     try:
         kernels.use_numba()
         exercise_kernels()
     finally:
-        os.environ.pop(kernels.ENV_MODE, None)
+        if previous is None:
+            os.environ.pop(kernels.ENV_MODE, None)
+        else:
+            os.environ[kernels.ENV_MODE] = previous
         kernels.reset()
     directory = Path(directory) if directory is not None else kernels.kernel_dir()
     tag = kernels.source_tag()
@@ -141,8 +144,7 @@ def build_kernels(directory: Path | None = None, progress: bool = True) -> Path:
         if len(built) != 1:
             raise RuntimeError(f"the ahead-of-time compilation left {[p.name for p in Path(tmp).iterdir()]}")
         library = directory / built[0].name
-        shutil.move(str(built[0]), str(Path(tmp) / "ready"))
-        os.replace(Path(tmp) / "ready", library)
+        os.replace(built[0], library)  # the same file system: the temporary folder is inside ``directory``
         manifest = directory / f"{name}.json"
         partial = Path(tmp) / "manifest.json"
         partial.write_text(json.dumps({"tag": tag, "exports": {"__file__": library.name, **exports}}, indent=1))
