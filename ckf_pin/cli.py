@@ -299,6 +299,9 @@ def _run_synth(args: argparse.Namespace) -> int:
     if not model.knees_are_plain_hinges:
         print(f"note: the movement library's knees are plain hinges; {out}/subject.urdf is {args.model} with its "
               "knees made plain hinges (same lengths and sensor frames), the model this reference is made with")
+    if args.duration is not None and trial.n_samples > round(args.duration * args.rate) + 1:
+        print(f"note: {args.movement} needs {trial.n_samples / args.rate:.1f} s to complete; written that long, not "
+              f"the {args.duration:g} s of --duration")
     print(f"wrote {out}: {args.movement}, {trial.n_samples} samples at {args.rate:g} Hz (seed {args.seed})")
     return 0
 
@@ -357,19 +360,27 @@ def _run_simulate(args: argparse.Namespace) -> int:
     import shutil
     from pathlib import Path
 
+    from .errors import InputError
     from .simulate import SimulationSettings, simulate_trial
     from .trial import read_trial, write_trial
 
     trial = read_trial(args.trial, require_sensors=False)
     if trial.reference is None:
-        from .errors import InputError
         raise InputError(str(Path(args.trial) / "trial.toml"), "reference", "simulate needs a reference.csv")
     plan = _plan_simulate_output(args, trial)
     model = _load_model(args.model, trial)
     if args.orientation_error_deg > 0 and args.orientation != "true":
-        from .errors import InputError
         raise InputError("simulate", "--orientation-error-deg",
                          f"applies to the stated orientation; expected --orientation true, got {args.orientation}")
+    nyquist = 0.5 * trial.sampling_rate_hz
+    if args.cutoff_hz >= nyquist:
+        raise InputError("command line", "--cutoff-hz", f"{args.cutoff_hz:g} Hz; expected below the trial's Nyquist "
+                         f"frequency, {nyquist:g} Hz (0: no low-pass)")
+    for option, value, most, unit in (("--gyro-bias-dps", args.gyro_bias_dps, 50.0, "deg/s"),
+                                      ("--orientation-error-deg", args.orientation_error_deg, 30.0, "deg"),
+                                      ("--misalignment-deg", args.misalignment_deg, 90.0, "deg")):
+        if value is not None and value > most:
+            raise InputError("command line", option, f"{value:g} {unit}; expected at most {most:g} {unit}")
     settings = SimulationSettings(sigma_dist_m=args.sigma_dist, imu_noise=args.imu_noise,
                                   orientation=args.orientation, misalignment_deg=args.misalignment_deg,
                                   distance_between=args.distance_between, dropout_fraction=args.dropouts,
@@ -1090,6 +1101,10 @@ def _output_trial(directory, names, inputs, force: bool, what: str = "trial dire
         raise InputError(str(directory), "--output", f"{parent} is not a directory")
 
 
+MAX_KNEE_NON_HINGE_DEG = 20.0
+"""Largest flexion-coupled knee rotation and adduction ``synth`` adds, deg."""
+
+
 def _check_synth_length(args: argparse.Namespace) -> None:
     """Refuse a synthetic trial too short (or absurdly long) before synthesizing it."""
     from .checks import check_synth_duration
@@ -1097,8 +1112,11 @@ def _check_synth_length(args: argparse.Namespace) -> None:
 
     if args.duration is not None:
         check_synth_duration("command line", "--duration", args.duration, args.rate)
-    if args.rate > 1e4:
-        raise InputError("command line", "--rate", f"{args.rate:g} Hz; expected at most 10000 Hz")
+    if not 10.0 <= args.rate <= 1e4:
+        raise InputError("command line", "--rate", f"{args.rate:g} Hz; expected 10 to 10000 Hz")
+    if args.knee_non_hinge_deg > MAX_KNEE_NON_HINGE_DEG:
+        raise InputError("command line", "--knee-non-hinge-deg", f"{args.knee_non_hinge_deg:g} deg; expected at most "
+                         f"{MAX_KNEE_NON_HINGE_DEG:g} deg (a few degrees of screw-home and adduction)")
     if args.standing_start > 3600:
         raise InputError("command line", "--standing-start", f"{args.standing_start:g} s; expected at most 3600 s")
 

@@ -479,6 +479,16 @@ def import_mocap(path: str | Path, output: str | Path, asf: str | Path | None = 
         raise InputError("command line", "--unit", f"unknown unit {unit!r}; expected auto, {', '.join(UNITS_M)}")
     if up != "auto" and up not in UPS:
         raise InputError("command line", "--up", f"expected auto, y or z, got {up!r}")
-    imported = skeleton_to_reference(read_skeleton(path, asf, rate_hz), joint_map, unit, up)
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd values are refused just below
+        imported = skeleton_to_reference(read_skeleton(path, asf, rate_hz), joint_map, unit, up)
+    from .trial import MAX_POSITION_M
+
+    points = imported.reference.points_world.reshape(len(imported.time_s), -1)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.all(np.isfinite(points) & (np.abs(points) <= MAX_POSITION_M), axis=1)
+    if bad.any():
+        frame = int(np.flatnonzero(bad)[0])
+        raise InputError(str(path), f"frame {frame + 1}", f"joint positions beyond ±{MAX_POSITION_M:g} m or not finite "
+                         "(a damaged frame?); expected the skeleton's channel values")
     write_mocap_trial(output, imported, movement=movement, force=force, asf=asf)
     return imported

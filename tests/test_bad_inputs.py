@@ -229,6 +229,12 @@ case("sweep-bad-scheduler", ["sweep", "{ws}/exp.toml", "-o", "{ws}/res", "--sche
      "tcp://127.0.0.1:8786")
 case("batch-bad-scheduler", ["batch", T, "-o", "{ws}/res", "--scheduler", "tcp://127.0.0.1"], "--scheduler")
 case("sweep-too-many-jobs", ["sweep", "{ws}/exp.toml", "-o", "{ws}/res", "-j", "1000"], "--jobs", "at most")
+case("synth-rate-1", ["synth", "walk", "--model", M, "--rate", "1", "--duration", "60", "-o", "{ws}/s"], "--rate",
+     "10 to 10000")
+case("synth-knee-non-hinge-90", ["synth", "walk", "--model", M, "--knee-non-hinge-deg", "90", "-o", "{ws}/s"],
+     "--knee-non-hinge-deg", "at most 20")
+case("simulate-cutoff-above-nyquist", ["simulate", T, "--cutoff-hz", "60", "-o", "{ws}/s"], "--cutoff-hz", "Nyquist")
+case("simulate-gyro-bias-1000", ["simulate", T, "--gyro-bias-dps", "1000", "-o", "{ws}/s"], "--gyro-bias-dps")
 case("synth-negative-seed", ["synth", "walk", "--model", M, "--seed", "-1", "-o", "{ws}/s"], "--seed", "integer >= 0")
 case("simulate-negative-seed", ["simulate", T, "--seed", "-1", "-o", "{ws}/s"], "--seed", "integer >= 0")
 case("plot-without-image-suffix", ["plot", E, "-o", "{ws}/angles"], "angles", ".png")

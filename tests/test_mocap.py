@@ -343,6 +343,11 @@ def test_refuses_malformed_bvh(small_bvh, tmp_path, capsys):
     no_motion = tmp_path / "no_motion.bvh"
     no_motion.write_text("\n".join(lines[:motion]) + "\n")
     _refused(capsys, [no_motion, "-o", out], "MOTION")
+    huge = tmp_path / "huge.bvh"  # one damaged frame of 1e300 values: refused at import, not later
+    bad = list(lines)
+    bad[motion + 3 + 20] = " ".join("1e300" for _ in bad[motion + 3 + 20].split())
+    huge.write_text("\n".join(bad) + "\n")
+    _refused(capsys, [huge, "-o", out], str(huge), "frame 21")
     _nothing_written(tmp_path, out)
 
 
