@@ -143,6 +143,30 @@ def check_table_cells(path: str | Path, header: list[str], data: np.ndarray, fir
                          f"{data[r, c]!r} is not a finite number; expected a number or an empty cell (missing)")
 
 
+def median_of(values: np.ndarray) -> float:
+    """``np.median`` of all the values (NaN if one is NaN), without its import of numpy.ma (7 ms of every run)."""
+    x = np.asarray(values, dtype=float).ravel()
+    if x.size == 0 or np.isnan(x).any():
+        return float("nan")
+    k = x.size // 2
+    if x.size % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, [k - 1, k])
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
+def percentile_of(values: np.ndarray, q: float) -> float:
+    """``np.percentile(values, q)`` (linear), NaN if a value is NaN, without its import of numpy.ma."""
+    x = np.asarray(values, dtype=float).ravel()
+    if x.size == 0 or np.isnan(x).any():
+        return float("nan")
+    position = q / 100.0 * (x.size - 1)
+    lo = int(np.floor(position))
+    hi = min(lo + 1, x.size - 1)
+    part = np.partition(x, [lo, hi])
+    return float(part[lo] + (part[hi] - part[lo]) * (position - lo))
+
+
 def check_range(path: str | Path, names: tuple[str, ...], values: np.ndarray, limit: float, unit: str,
                 hint: str = "", first_row: int = 0) -> None:
     """Refuse any ``|value| > limit`` of the named columns (NaN cells pass).
@@ -173,11 +197,11 @@ def check_imu_units(path: str | Path, acc: np.ndarray, gyr: np.ndarray) -> None:
     from .conventions import STANDARD_GRAVITY
     from .trial import GYRO_DEG_S_THRESHOLD
 
-    p999 = float(np.percentile(np.linalg.norm(gyr, axis=1), 99.9))
+    p999 = percentile_of(np.linalg.norm(gyr, axis=1), 99.9)
     if p999 > GYRO_DEG_S_THRESHOLD:
         raise InputError(str(path), "gyr_x, gyr_y, gyr_z", f"angular velocity reaches {p999:.0f}; expected rad/s "
                          "(this looks like deg/s: multiply by pi/180)")
-    acc_median = float(np.median(np.linalg.norm(acc, axis=1)))
+    acc_median = median_of(np.linalg.norm(acc, axis=1))
     if not 0.3 * STANDARD_GRAVITY < acc_median < 3.0 * STANDARD_GRAVITY:
         raise InputError(str(path), "acc_x, acc_y, acc_z", f"median |acc| is {acc_median:.3g}; expected specific "
                          "force in m/s² (about 9.81 at rest; values near 1 are in g)")
@@ -324,7 +348,7 @@ def check_distance_values(path: str | Path, distances_m: np.ndarray, model: Subj
         if col.size >= 2 and np.ptp(col) == 0:
             raise InputError(str(path), name, f"constant {col[0]:g} on every row; expected a measured, changing "
                              "distance (a stuck ranging sensor?)")
-        median = float(np.median(col))
+        median = median_of(col)
         lo, hi = DISTANCE_MEDIAN_RANGE[0] * reach, DISTANCE_MEDIAN_RANGE[1] * reach + DISTANCE_SENSOR_MARGIN_M
         if not lo <= median <= hi:
             hint = ""

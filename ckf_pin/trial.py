@@ -277,7 +277,9 @@ def _check_time(path: Path, time_s: np.ndarray, rate_hz: float, first_row: int =
     if len(steps) == 0:
         return
     dt = 1.0 / rate_hz
-    median = float(np.median(steps))
+    from .checks import median_of
+
+    median = median_of(steps)
     if abs(median - dt) > RATE_TOLERANCE * dt:
         raise InputError(str(path), "time_s", f"median step {median:.6g} s is {1 / median:.4g} Hz, but trial.toml "
                          f"says sampling_rate_hz = {rate_hz:g}")
@@ -664,7 +666,9 @@ def _check_point_unit(path: Path, points: np.ndarray) -> None:
     """Refuse joint positions whose thighs are not of human length in metres (millimetres, centimetres)."""
     def thigh(side: str) -> float:
         hip, knee = points[:, POINTS.index(f"{side}_hip")], points[:, POINTS.index(f"{side}_knee")]
-        return float(np.median(np.linalg.norm(hip - knee, axis=1)))
+        from .checks import median_of
+
+        return median_of(np.linalg.norm(hip - knee, axis=1))
 
     lengths = [thigh(s) for s in ("left", "right")]
     lo, hi = THIGH_RANGE_M

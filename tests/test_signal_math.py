@@ -61,3 +61,16 @@ def test_parquet_integers_beyond_float_precision_are_read(tmp_path):
     assert header == ["time_s", "stamp_ns"]
     np.testing.assert_array_equal(data[:, 0], [0.0, 1.0])
     assert data[0, 1] == pytest.approx(1.7e18)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 11, 1000, 1001])
+def test_median_and_percentile_equal_numpys(n):
+    """The checks' median and percentile (which avoid numpy.ma's import on every run) are numpy's."""
+    from ckf_pin.checks import median_of, percentile_of
+
+    x = np.random.default_rng(n).normal(size=n) * 10.0 ** np.random.default_rng(n + 1).integers(-3, 4)
+    assert median_of(x) == float(np.median(x))
+    for q in (0.0, 25.0, 50.0, 99.9, 100.0):
+        assert percentile_of(x, q) == pytest.approx(float(np.percentile(x, q)), rel=1e-12, abs=1e-300)
+    x[n // 2] = np.nan
+    assert np.isnan(median_of(x)) and np.isnan(percentile_of(x, 50.0))
