@@ -156,9 +156,12 @@ def median_of(values: np.ndarray) -> float:
 
 
 def percentile_of(values: np.ndarray, q: float) -> float:
-    """``np.percentile(values, q)`` (linear), NaN if a value is NaN, without its import of numpy.ma."""
+    """``np.percentile(values, q)`` (linear) of finite values, without its import of numpy.ma.
+
+    NaN when a value is not finite (the callers' range checks then name the row of an inf).
+    """
     x = np.asarray(values, dtype=float).ravel()
-    if x.size == 0 or np.isnan(x).any():
+    if x.size == 0 or not np.isfinite(x).all():
         return float("nan")
     position = q / 100.0 * (x.size - 1)
     lo = int(np.floor(position))
