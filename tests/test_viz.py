@@ -479,3 +479,16 @@ def test_style_sticks_keeps_the_primitive_skeleton(short_walk, tmp_path):
         assert f"/ckf/estimate/{expected}/shape" in _objects(page)
     with pytest.raises(SystemExit):
         main(["view", str(walk), "--model", str(urdf), "--style", "stick", "--html", str(page)])
+
+
+def test_a_server_on_every_interface_names_this_machine_not_0000():
+    """--host 0.0.0.0 listens everywhere; the URL it prints must be one another machine can open."""
+    proc = subprocess.Popen([sys.executable, "-P", "-u", "-m", "ckf_pin.viz.server", "--host", "0.0.0.0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = [proc.stdout.readline().strip() for _ in range(2)]
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    url = next(line.split("=", 1)[1] for line in lines if line.startswith("web_url="))
+    assert url.startswith(f"http://{socket.gethostname()}:") and "0.0.0.0" not in url

@@ -71,7 +71,12 @@ class BoundBridge(ZMQWebSocketBridge):
         self.web_host = host
         super().__init__(zmq_url=None, host=ZMQ_HOST, port=port)  # the parent binds ZeroMQ on its host
         self.host = host
-        shown = f"[{host}]" if ":" in host else host
+        if host in ("0.0.0.0", "::"):  # every interface: another machine opens it by this machine's name
+            import socket
+
+            shown = socket.gethostname()
+        else:
+            shown = f"[{host}]" if ":" in host else host
         self.web_url = f"http://{shown}:{self.fileserver_port}/static/"
 
     def make_app(self) -> tornado.web.Application:
