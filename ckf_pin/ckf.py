@@ -322,7 +322,7 @@ def counters_dict(counters: np.ndarray) -> dict[str, int]:
 
 
 # --------------------------------------------------------------------------- small dense algebra
-@kernel
+@kernel(inline=True)
 def _cholesky(a: np.ndarray, m: int, out: np.ndarray) -> bool:
     """Lower Cholesky factor of a[:m, :m] into out[:m, :m]; False if not positive definite."""
     for j in range(m):
@@ -340,7 +340,7 @@ def _cholesky(a: np.ndarray, m: int, out: np.ndarray) -> bool:
     return True
 
 
-@kernel
+@kernel(inline=True)
 def _cholesky_solve_rows(chol: np.ndarray, m: int, b: np.ndarray) -> None:
     """Solve (L Lᵀ) Y = B in place for B of shape (m, n) (every column at once)."""
     n = b.shape[1]
@@ -362,7 +362,7 @@ def _cholesky_solve_rows(chol: np.ndarray, m: int, b: np.ndarray) -> None:
             b[i, c] *= inv
 
 
-@kernel
+@kernel(inline=True)
 def _cholesky_solve(chol: np.ndarray, m: int, b: np.ndarray) -> None:
     """Solve (L Lᵀ) y = b in place for one right-hand side of length m."""
     for i in range(m):
@@ -399,33 +399,33 @@ def predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, dt: float, sigma2_acc: 
 
 
 # --------------------------------------------------------------------------- 2. measurement rows
-@kernel
-def _add_row(ws: Workspace, n: int, i0: int, c0: float, i1: int, c1: float, i2: int, c2: float, nnz: int,
-             y: float, r: float) -> int:
-    ws.row_index[n, 0], ws.row_index[n, 1], ws.row_index[n, 2] = i0, i1, i2
-    ws.row_coef[n, 0], ws.row_coef[n, 1], ws.row_coef[n, 2] = c0, c1, c2
-    ws.row_nnz[n] = nnz
-    ws.row_y[n] = y
-    ws.row_r[n] = r
+@kernel(inline=True)
+def _add_row(index: np.ndarray, coef: np.ndarray, nnz_of: np.ndarray, y_of: np.ndarray, r_of: np.ndarray, n: int,
+             i0: int, c0: float, i1: int, c1: float, i2: int, c2: float, nnz: int, y: float, r: float) -> int:
+    index[n, 0], index[n, 1], index[n, 2] = i0, i1, i2
+    coef[n, 0], coef[n, 1], coef[n, 2] = c0, c1, c2
+    nnz_of[n] = nnz
+    y_of[n] = y
+    r_of[n] = r
     return n + 1
 
 
-@kernel
-def _zupt_chi2(ws: Workspace, x: np.ndarray, P: np.ndarray, leg: int, r: float) -> float:
+@kernel(inline=True)
+def _zupt_chi2(small: np.ndarray, chol: np.ndarray, z: np.ndarray, w: np.ndarray, x: np.ndarray, P: np.ndarray,
+               leg: int, r: float) -> float:
     """Mahalanobis² of the prior ankle velocity against zero (3 dof)."""
     v0 = 12 + 3 * leg
-    s = ws.small
     for i in range(3):
-        ws.z[i] = x[v0 + i]
+        z[i] = x[v0 + i]
         for j in range(3):
-            s[i, j] = P[v0 + i, v0 + j]
-        s[i, i] += r
-    if not _cholesky(s, 3, ws.chol):
+            small[i, j] = P[v0 + i, v0 + j]
+        small[i, i] += r
+    if not _cholesky(small, 3, chol):
         return np.inf
     for i in range(3):
-        ws.step[i] = ws.z[i]
-    _cholesky_solve(ws.chol, 3, ws.step)
-    return ws.z[0] * ws.step[0] + ws.z[1] * ws.step[1] + ws.z[2] * ws.step[2]
+        w[i] = z[i]
+    _cholesky_solve(chol, 3, w)
+    return z[0] * w[0] + z[1] * w[1] + z[2] * w[2]
 
 
 @kernel
@@ -436,19 +436,33 @@ def measurement_rows(ws: Workspace, st: CoreSettings, x: np.ndarray, P: np.ndarr
     With ``zupt_gate_chi2``, a stationary flag whose prior ankle velocity is
     implausible (the foot is moving) is refused (counted).
     """
+    return _measurement_rows(ws.row_index, ws.row_coef, ws.row_nnz, ws.row_y, ws.row_r, ws.small, ws.chol, ws.z,
+                             ws.step, st, x, P, foot_stationary, floor_z, pelvis_z0, counters)
+
+
+# The kernels below take the work arrays they use, not the Workspace: every
+# array of a named tuple passed to a compiled function costs two reference-count
+# updates per call, which took half of the filter's time when the whole Workspace
+# went to every helper. :func:`filter_step` unpacks the Workspace once.
+@kernel(inline=True)
+def _measurement_rows(index: np.ndarray, coef: np.ndarray, nnz: np.ndarray, y: np.ndarray, r: np.ndarray,
+                      small: np.ndarray, chol: np.ndarray, z: np.ndarray, w: np.ndarray, st: CoreSettings,
+                      x: np.ndarray, P: np.ndarray, foot_stationary: np.ndarray, floor_z: float, pelvis_z0: float,
+                      counters: np.ndarray) -> int:
+    """:func:`measurement_rows` on the row arrays (and the gate's work arrays)."""
     n = 0
     for leg in range(2):
         if foot_stationary[leg]:
-            if st.zupt_gate_chi2 > 0.0 and _zupt_chi2(ws, x, P, leg, st.r_zupt) > st.zupt_gate_chi2:
+            if st.zupt_gate_chi2 > 0.0 and _zupt_chi2(small, chol, z, w, x, P, leg, st.r_zupt) > st.zupt_gate_chi2:
                 counters[C.zupts_rejected] += 1
                 continue
             for i in range(3):
-                n = _add_row(ws, n, 12 + 3 * leg + i, 1.0, 0, 0.0, 0, 0.0, 1, 0.0, st.r_zupt)
-            n = _add_row(ws, n, 3 + 3 * leg + 2, 1.0, 0, 0.0, 0, 0.0, 1, floor_z, st.r_floor)
+                n = _add_row(index, coef, nnz, y, r, n, 12 + 3 * leg + i, 1.0, 0, 0.0, 0, 0.0, 1, 0.0, st.r_zupt)
+            n = _add_row(index, coef, nnz, y, r, n, 3 + 3 * leg + 2, 1.0, 0, 0.0, 0, 0.0, 1, floor_z, st.r_floor)
     if not st.with_distances:
         for i in range(2):
-            n = _add_row(ws, n, i, -1.0, 3 + i, 0.5, 6 + i, 0.5, 3, 0.0, st.r_pelvis_xy)
-        n = _add_row(ws, n, 2, 1.0, 0, 0.0, 0, 0.0, 1, pelvis_z0, st.r_pelvis_z)
+            n = _add_row(index, coef, nnz, y, r, n, i, -1.0, 3 + i, 0.5, 6 + i, 0.5, 3, 0.0, st.r_pelvis_xy)
+        n = _add_row(index, coef, nnz, y, r, n, 2, 1.0, 0, 0.0, 0, 0.0, 1, pelvis_z0, st.r_pelvis_z)
     return n
 
 
@@ -469,28 +483,27 @@ def distance_variance(g: np.ndarray, knee_rad: float, st: CoreSettings) -> float
 
 
 @kernel
-def _innovation_chi2(ws: Workspace, x: np.ndarray, P: np.ndarray, leg: int, y: np.ndarray, r: float) -> float:
-    """Mahalanobis² of the 3-row innovation y - (p_A - p_MP) under the prior."""
+def _innovation_chi2(s: np.ndarray, chol: np.ndarray, v: np.ndarray, w: np.ndarray, x: np.ndarray, P: np.ndarray,
+                     leg: int, y: np.ndarray, r: float) -> float:
+    """Mahalanobis² of the 3-row innovation y - (p_A - p_MP) under the prior (work arrays s, chol, v, w)."""
     a0 = 3 + 3 * leg
-    s = ws.small
-    v = ws.z
     for i in range(3):
         v[i] = y[i] - (x[a0 + i] - x[i])
         for j in range(3):
             s[i, j] = P[a0 + i, a0 + j] - P[a0 + i, j] - P[i, a0 + j] + P[i, j]
         s[i, i] += r
-    if not _cholesky(s, 3, ws.chol):
+    if not _cholesky(s, 3, chol):
         return np.inf
-    w = ws.step
     for i in range(3):
         w[i] = v[i]
-    _cholesky_solve(ws.chol, 3, w)
+    _cholesky_solve(chol, 3, w)
     return v[0] * w[0] + v[1] * w[1] + v[2] * w[2]
 
 
-@kernel
-def _anisotropic_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, g: np.ndarray, leg: int, theta: float,
-                      st: CoreSettings, gate: bool = True) -> int:
+@kernel(inline=True)
+def _anisotropic_rows(index: np.ndarray, coef: np.ndarray, nnz: np.ndarray, y: np.ndarray, r_of: np.ndarray,
+                      s: np.ndarray, chol: np.ndarray, n: int, x: np.ndarray, P: np.ndarray, g: np.ndarray, leg: int,
+                      theta: float, st: CoreSettings, gate: bool = True) -> int:
     """Rows of tau(theta) in the basis (along d tau / d theta, two across); -1 if the gate refuses them."""
     a0 = 3 + 3 * leg
     tau = pelvis_to_ankle(g, theta)
@@ -531,7 +544,6 @@ def _anisotropic_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, g: np
     for i in range(3):
         innov[i] = dot3(e[i], tau) - (dot3(e[i], x[a0:a0 + 3]) - dot3(e[i], x[0:3]))
     if gate and st.gate_distances:
-        s = ws.small
         for i in range(3):
             for j in range(3):
                 v = 0.0
@@ -540,21 +552,21 @@ def _anisotropic_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, g: np
                         v += e[i, a] * e[j, b] * (P[a0 + a, a0 + b] - P[a0 + a, b] - P[a, a0 + b] + P[a, b])
                 s[i, j] = v
             s[i, i] += r[i]
-        if not _cholesky(s, 3, ws.chol):
+        if not _cholesky(s, 3, chol):
             return -1
         w = innov.copy()
-        _cholesky_solve(ws.chol, 3, w)
+        _cholesky_solve(chol, 3, w)
         if innov[0] * w[0] + innov[1] * w[1] + innov[2] * w[2] > st.chi2_gate:
             return -1
     for i in range(3):
-        ws.row_index[n, 0], ws.row_index[n, 1], ws.row_index[n, 2] = 0, 1, 2
-        ws.row_index[n, 3], ws.row_index[n, 4], ws.row_index[n, 5] = a0, a0 + 1, a0 + 2
+        index[n, 0], index[n, 1], index[n, 2] = 0, 1, 2
+        index[n, 3], index[n, 4], index[n, 5] = a0, a0 + 1, a0 + 2
         for j in range(3):
-            ws.row_coef[n, j] = -e[i, j]
-            ws.row_coef[n, 3 + j] = e[i, j]
-        ws.row_nnz[n] = 6
-        ws.row_y[n] = dot3(e[i], tau)
-        ws.row_r[n] = r[i]
+            coef[n, j] = -e[i, j]
+            coef[n, 3 + j] = e[i, j]
+        nnz[n] = 6
+        y[n] = dot3(e[i], tau)
+        r_of[n] = r[i]
         n += 1
     return n
 
@@ -579,34 +591,35 @@ def _range_chi2(x: np.ndarray, P: np.ndarray, leg: int, d: float, r: float) -> t
 
 
 @kernel
-def _range_row(ws: Workspace, n: int, x: np.ndarray, leg: int, d: float, r: float) -> int:
+def _range_row(index: np.ndarray, coef: np.ndarray, nnz: np.ndarray, y: np.ndarray, r_of: np.ndarray, n: int,
+               x: np.ndarray, leg: int, d: float, r: float) -> int:
     """The row ``|p_A - p_MP| = d`` linearised at x: ``-u`` on p_MP, ``+u`` on p_A (u the unit vector)."""
     a0 = 3 + 3 * leg
     u0, u1, u2 = x[a0] - x[0], x[a0 + 1] - x[1], x[a0 + 2] - x[2]
     dist = max(math.sqrt(u0 * u0 + u1 * u1 + u2 * u2), 1e-9)
     u0, u1, u2 = u0 / dist, u1 / dist, u2 / dist
-    ws.row_index[n, 0], ws.row_index[n, 1], ws.row_index[n, 2] = 0, 1, 2
-    ws.row_index[n, 3], ws.row_index[n, 4], ws.row_index[n, 5] = a0, a0 + 1, a0 + 2
-    ws.row_coef[n, 0], ws.row_coef[n, 1], ws.row_coef[n, 2] = -u0, -u1, -u2
-    ws.row_coef[n, 3], ws.row_coef[n, 4], ws.row_coef[n, 5] = u0, u1, u2
-    ws.row_nnz[n] = 6
+    index[n, 0], index[n, 1], index[n, 2] = 0, 1, 2
+    index[n, 3], index[n, 4], index[n, 5] = a0, a0 + 1, a0 + 2
+    coef[n, 0], coef[n, 1], coef[n, 2] = -u0, -u1, -u2
+    coef[n, 3], coef[n, 4], coef[n, 5] = u0, u1, u2
+    nnz[n] = 6
     # h x = u . (p_A - p_MP) = |p_A - p_MP|, so the linearised innovation is d - |p_A - p_MP|
-    ws.row_y[n] = d
-    ws.row_r[n] = r
+    y[n] = d
+    r_of[n] = r
     return n + 1
 
 
-@kernel
-def _reacquire(ws: Workspace, P: np.ndarray, leg: int, st: CoreSettings, counters: np.ndarray) -> bool:
+@kernel(inline=True)
+def _reacquire(rejected_streak: np.ndarray, P: np.ndarray, leg: int, st: CoreSettings, counters: np.ndarray) -> bool:
     """After too many consecutive gate rejections, inflate the ankle's position variance and accept."""
-    ws.rejected_streak[leg] += 1
-    if st.gate_reacquire_samples <= 0 or ws.rejected_streak[leg] <= st.gate_reacquire_samples:
+    rejected_streak[leg] += 1
+    if st.gate_reacquire_samples <= 0 or rejected_streak[leg] <= st.gate_reacquire_samples:
         counters[C.distances_rejected_gate] += 1
         return False
     a0 = 3 + 3 * leg
     for i in range(3):
         P[a0 + i, a0 + i] += st.gate_reacquire_inflation_m2
-    ws.rejected_streak[leg] = 0
+    rejected_streak[leg] = 0
     counters[C.gate_reacquisitions] += 1
     return True
 
@@ -622,9 +635,20 @@ def distance_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, distances
     beyond reach or an innovation beyond the chi² gate is refused (counted),
     until ``gate_reacquire_samples`` consecutive refusals re-acquire it.
     """
+    return _distance_rows(ws.row_index, ws.row_coef, ws.row_nnz, ws.row_y, ws.row_r, ws.small, ws.chol, ws.z,
+                          ws.step, ws.knee_measured, ws.knee_predicted, ws.rejected_streak, ws.vec3, n, x, P,
+                          distances, geo_k, knee_limits, st, counters)
+
+
+@kernel(inline=True)
+def _distance_rows(index: np.ndarray, coef: np.ndarray, nnz: np.ndarray, y_of: np.ndarray, r_of: np.ndarray,
+                   small: np.ndarray, chol: np.ndarray, z: np.ndarray, w: np.ndarray, knee_measured: np.ndarray,
+                   predicted: np.ndarray, rejected_streak: np.ndarray, vec3: np.ndarray, n: int, x: np.ndarray,
+                   P: np.ndarray, distances: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray,
+                   st: CoreSettings, counters: np.ndarray) -> int:
+    """:func:`distance_rows` on the arrays it uses."""
     for leg in range(2):
-        ws.knee_measured[leg] = np.nan
-    predicted = ws.knee_predicted
+        knee_measured[leg] = np.nan
     for leg in range(2):
         predicted[leg] = knee_angle(geo_k[leg], x[0:3], x[3 + 3 * leg:6 + 3 * leg])
     for leg in range(2):
@@ -639,44 +663,45 @@ def distance_rows(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, distances
         if st.distance_model == MODEL_RANGE:
             r = st.sigma_dist_m * st.sigma_dist_m + st.distance_model_error_m * st.distance_model_error_m
             if st.gate_distances and _range_chi2(x, P, leg, d, r)[1] > st.chi2_gate_range:
-                if not _reacquire(ws, P, leg, st, counters):
+                if not _reacquire(rejected_streak, P, leg, st, counters):
                     continue
             else:
-                ws.rejected_streak[leg] = 0
-            n = _range_row(ws, n, x, leg, d, r)
+                rejected_streak[leg] = 0
+            n = _range_row(index, coef, nnz, y_of, r_of, n, x, leg, d, r)
             counters[C.distances_used] += 1
             continue
         theta = knee_from_distance(g, d, predicted[leg], knee_limits[leg, 0], knee_limits[leg, 1],
                                    st.knee_fold_paper, st.root_tolerance_rad)
         if st.distance_noise == NOISE_ANISOTROPIC:
-            ok = _anisotropic_rows(ws, n, x, P, g, leg, theta, st)
+            ok = _anisotropic_rows(index, coef, nnz, y_of, r_of, small, chol, n, x, P, g, leg, theta, st)
             if ok < 0:
-                if not _reacquire(ws, P, leg, st, counters):
+                if not _reacquire(rejected_streak, P, leg, st, counters):
                     continue
-                ok = _anisotropic_rows(ws, n, x, P, g, leg, theta, st, gate=False)
+                ok = _anisotropic_rows(index, coef, nnz, y_of, r_of, small, chol, n, x, P, g, leg, theta, st,
+                                         gate=False)
             else:
-                ws.rejected_streak[leg] = 0
+                rejected_streak[leg] = 0
             n = ok
-            ws.knee_measured[leg] = theta
+            knee_measured[leg] = theta
             counters[C.distances_used] += 1
             continue
-        y = ws.vec3
+        y = vec3
         pelvis_to_ankle_into(g, theta, y)
         r = distance_variance(g, theta, st)
-        if st.gate_distances and _innovation_chi2(ws, x, P, leg, y, r) > st.chi2_gate:
-            if not _reacquire(ws, P, leg, st, counters):
+        if st.gate_distances and _innovation_chi2(small, chol, z, w, x, P, leg, y, r) > st.chi2_gate:
+            if not _reacquire(rejected_streak, P, leg, st, counters):
                 continue
         else:
-            ws.rejected_streak[leg] = 0
+            rejected_streak[leg] = 0
         for i in range(3):
-            n = _add_row(ws, n, i, -1.0, 3 + 3 * leg + i, 1.0, 0, 0.0, 2, y[i], r)
-        ws.knee_measured[leg] = theta
+            n = _add_row(index, coef, nnz, y_of, r_of, n, i, -1.0, 3 + 3 * leg + i, 1.0, 0, 0.0, 2, y[i], r)
+        knee_measured[leg] = theta
         counters[C.distances_used] += 1
     return n
 
 
 # --------------------------------------------------------------------------- 4. update
-@kernel
+@kernel(inline=True)
 def _scalar_update(x: np.ndarray, P: np.ndarray, ph: np.ndarray, idx: np.ndarray, coef: np.ndarray, nnz: int,
                    y: float, r: float, update_state: bool) -> None:
     """One scalar row h (``coef`` at ``idx``) with measurement y and noise r: x (optionally) and P."""
@@ -702,7 +727,7 @@ def _scalar_update(x: np.ndarray, P: np.ndarray, ph: np.ndarray, idx: np.ndarray
             P[a, b] -= pa * ph[b]
 
 
-@kernel
+@kernel(inline=True)
 def _limiter_update(P: np.ndarray, ph: np.ndarray, i: int, r: float) -> None:
     """P update of the limiter row "position i = 0" with noise r (m²)."""
     for a in range(N_STATE):
@@ -722,15 +747,22 @@ def update(ws: Workspace, n: int, x: np.ndarray, P: np.ndarray, st: CoreSettings
     limiter rows "each position = 0" with R = ``r_limiter`` update P alone.
     Only P's upper triangle is updated; :func:`check_covariance` mirrors it.
     """
+    _update(ws.ph, ws.row_index, ws.row_coef, ws.row_nnz, ws.row_y, ws.row_r, n, x, P, st)
+
+
+@kernel(inline=True)
+def _update(ph: np.ndarray, index: np.ndarray, coef: np.ndarray, nnz: np.ndarray, y: np.ndarray, r: np.ndarray,
+            n: int, x: np.ndarray, P: np.ndarray, st: CoreSettings) -> None:
+    """:func:`update` on the row arrays."""
     for j in range(n):
-        _scalar_update(x, P, ws.ph, ws.row_index[j], ws.row_coef[j], ws.row_nnz[j], ws.row_y[j], ws.row_r[j], True)
+        _scalar_update(x, P, ph, index[j], coef[j], nnz[j], y[j], r[j], True)
     for i in range(9):
-        _limiter_update(P, ws.ph, i, st.r_limiter)
+        _limiter_update(P, ph, i, st.r_limiter)
 
 
 # --------------------------------------------------------------------------- 5. covariance check
 @kernel
-def check_covariance(ws: Workspace, P: np.ndarray, st: CoreSettings, counters: np.ndarray) -> None:
+def check_covariance(chol: np.ndarray, P: np.ndarray, st: CoreSettings, counters: np.ndarray) -> None:
     """Mirror P's upper triangle; reset P to p0 I (counted) when non-finite or its position block is not PD."""
     finite = True
     for a in range(N_STATE):
@@ -739,7 +771,7 @@ def check_covariance(ws: Workspace, P: np.ndarray, st: CoreSettings, counters: n
             P[b, a] = v
             if not math.isfinite(v):
                 finite = False
-    if not finite or not _cholesky(P, 9, ws.chol):
+    if not finite or not _cholesky(P, 9, chol):
         P[:, :] = 0.0
         for a in range(N_STATE):
             P[a, a] = st.p0
@@ -747,11 +779,12 @@ def check_covariance(ws: Workspace, P: np.ndarray, st: CoreSettings, counters: n
 
 
 # --------------------------------------------------------------------------- 6. constraints
-@kernel
-def _add_constraint(ws: Workspace, m: int, leg: int, a0: float, a1: float, a2: float, r: float) -> int:
-    ws.con_leg[m] = leg
-    ws.con_a[m, 0], ws.con_a[m, 1], ws.con_a[m, 2] = a0, a1, a2
-    ws.con_r[m] = r
+@kernel(inline=True)
+def _add_constraint(con_leg: np.ndarray, con_a: np.ndarray, con_r: np.ndarray, m: int, leg: int, a0: float,
+                    a1: float, a2: float, r: float) -> int:
+    con_leg[m] = leg
+    con_a[m, 0], con_a[m, 1], con_a[m, 2] = a0, a1, a2
+    con_r[m] = r
     return m + 1
 
 
@@ -760,10 +793,18 @@ def constraint_rows(ws: Workspace, x: np.ndarray, geo_k: np.ndarray, knee_limits
                     counters: np.ndarray) -> int:
     """Rows of spec 5 at x: thigh length, hinge, and active knee-range rows; returns the row count.
 
-    Row j is ``con_a[j]`` on p_MP and ``-con_a[j]`` on the ankle of leg ``con_leg[j]``;
-    ``con_r[j]`` is the target minus the value. The upper knee limit is
-    ``ws.knee_upper`` (the model's, or capped), the lower the model's.
+    Row j is ``ws.con_a[j]`` on p_MP and ``-ws.con_a[j]`` on the ankle of leg
+    ``ws.con_leg[j]``; ``ws.con_r[j]`` is the target minus the value. The upper
+    knee limit is ``ws.knee_upper`` (the model's, or capped), the lower the model's.
     """
+    return _constraint_rows(ws.con_leg, ws.con_a, ws.con_r, ws.knee_upper, ws.vec3, x, geo_k, knee_limits, counters)
+
+
+@kernel(inline=True)
+def _constraint_rows(con_leg: np.ndarray, con_a: np.ndarray, con_r: np.ndarray, knee_upper: np.ndarray,
+                     vec3: np.ndarray, x: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray,
+                     counters: np.ndarray) -> int:
+    """:func:`constraint_rows` on the arrays it fills."""
     m = 0
     mp = x[0:3]
     for leg in range(2):
@@ -774,182 +815,194 @@ def constraint_rows(ws: Workspace, x: np.ndarray, geo_k: np.ndarray, knee_limits
         f2 = mp[2] + g[0, 2] - (pa[2] - g[2, 2])
         nf = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
         length = math.sqrt(dot3(g[1], g[1]))
-        m = _add_constraint(ws, m, leg, f0 / nf, f1 / nf, f2 / nf, length - nf)
-        m = _add_constraint(ws, m, leg, g[3, 0], g[3, 1], g[3, 2], -hinge_residual(g, mp, pa))
+        m = _add_constraint(con_leg, con_a, con_r, m, leg, f0 / nf, f1 / nf, f2 / nf, length - nf)
+        m = _add_constraint(con_leg, con_a, con_r, m, leg, g[3, 0], g[3, 1], g[3, 2], -hinge_residual(g, mp, pa))
         theta = knee_angle(g, mp, pa)
         limit = np.nan
         if theta < knee_limits[leg, 0]:
             limit = knee_limits[leg, 0]
-        elif theta > ws.knee_upper[leg]:
-            limit = ws.knee_upper[leg]
+        elif theta > knee_upper[leg]:
+            limit = knee_upper[leg]
         if not np.isnan(limit):
-            knee_angle_gradient_into(g, mp, pa, ws.vec3)
-            m = _add_constraint(ws, m, leg, ws.vec3[0], ws.vec3[1], ws.vec3[2], limit - theta)
+            knee_angle_gradient_into(g, mp, pa, vec3)
+            m = _add_constraint(con_leg, con_a, con_r, m, leg, vec3[0], vec3[1], vec3[2], limit - theta)
             counters[C.rom_active] += 1
     return m
 
 
-@kernel
-def _constraint_products(ws: Workspace, m: int, p_rows: np.ndarray) -> None:
-    """ws.dp = D P (m x 18) and ws.dpd = D P Dᵀ from rows 0..8 of a symmetric P."""
+@kernel(inline=True)
+def _constraint_products(dp: np.ndarray, dpd: np.ndarray, con_leg: np.ndarray, con_a: np.ndarray, m: int,
+                         p_rows: np.ndarray) -> None:
+    """dp = D P (m x 18) and dpd = D P Dᵀ from rows 0..8 of a symmetric P."""
     for j in range(m):
-        a0 = 3 + 3 * ws.con_leg[j]
+        a0 = 3 + 3 * con_leg[j]
         for c in range(N_STATE):
-            ws.dp[j, c] = 0.0
+            dp[j, c] = 0.0
         for i in range(3):
-            coef = ws.con_a[j, i]
+            coef = con_a[j, i]
             for c in range(N_STATE):
-                ws.dp[j, c] += coef * (p_rows[i, c] - p_rows[a0 + i, c])
+                dp[j, c] += coef * (p_rows[i, c] - p_rows[a0 + i, c])
     for j in range(m):
         for k in range(m):
-            a0 = 3 + 3 * ws.con_leg[k]
+            a0 = 3 + 3 * con_leg[k]
             v = 0.0
             for i in range(3):
-                v += (ws.dp[j, i] - ws.dp[j, a0 + i]) * ws.con_a[k, i]
-            ws.dpd[j, k] = v
+                v += (dp[j, i] - dp[j, a0 + i]) * con_a[k, i]
+            dpd[j, k] = v
 
 
-@kernel
-def _solve_and_step(ws: Workspace, m: int, scale: float) -> bool:
+@kernel(inline=True)
+def _solve_and_step(small: np.ndarray, chol: np.ndarray, dpd: np.ndarray, dp: np.ndarray, con_r: np.ndarray,
+                    z: np.ndarray, step: np.ndarray, m: int, scale: float) -> bool:
     """z = (scale D P Dᵀ)⁻¹ r, step = (D P)ᵀ z; False if D P Dᵀ is singular."""
-    a = ws.small
     for j in range(m):
         for k in range(m):
-            a[j, k] = ws.dpd[j, k] * scale
-    if not _cholesky(a, m, ws.chol):
+            small[j, k] = dpd[j, k] * scale
+    if not _cholesky(small, m, chol):
         return False
     for j in range(m):
-        ws.z[j] = ws.con_r[j]
-    _cholesky_solve(ws.chol, m, ws.z)
+        z[j] = con_r[j]
+    _cholesky_solve(chol, m, z)
     for c in range(N_STATE):
-        ws.step[c] = 0.0
+        step[c] = 0.0
     for j in range(m):
-        zj = ws.z[j]
+        zj = z[j]
         for c in range(N_STATE):
-            ws.step[c] += ws.dp[j, c] * zj
+            step[c] += dp[j, c] * zj
     return True
 
 
-@kernel
-def _step_too_large(ws: Workspace, st: CoreSettings) -> bool:
+@kernel(inline=True)
+def _step_too_large(step: np.ndarray, st: CoreSettings) -> bool:
     for i in range(9):
-        if abs(ws.step[i]) > st.max_constraint_step_m:
+        if abs(step[i]) > st.max_constraint_step_m:
             return True
     return False
 
 
-@kernel
-def _scale_step(ws: Workspace, st: CoreSettings) -> None:
+@kernel(inline=True)
+def _scale_step(step: np.ndarray, st: CoreSettings) -> None:
     """Scale the step so that no position moves by more than ``max_constraint_step_m``."""
     biggest = 0.0
     for i in range(9):
-        biggest = max(biggest, abs(ws.step[i]))
+        biggest = max(biggest, abs(step[i]))
     f = st.max_constraint_step_m / biggest
     for c in range(N_STATE):
-        ws.step[c] *= f
+        step[c] *= f
 
 
-@kernel
-def _limit_step(ws: Workspace, st: CoreSettings, counters: np.ndarray, last: bool) -> int:
+@kernel(inline=True)
+def _limit_step(step: np.ndarray, st: CoreSettings, counters: np.ndarray, last: bool) -> int:
     """The step guard: 0 the step is within it; 1 it was scaled down to it; -1 refused (a failure, counted).
 
     A step is refused when scaling is off, or on the last iteration (nothing would follow it).
     """
-    if not _step_too_large(ws, st):
+    if not _step_too_large(step, st):
         return 0
     if not st.scale_large_constraint_steps or last:
         counters[C.constraint_failures] += 1
         return -1
-    _scale_step(ws, st)
+    _scale_step(step, st)
     return 1
 
 
-@kernel
-def _sckf_should_stop(ws: Workspace, m: int) -> bool:
+@kernel(inline=True)
+def _sckf_should_stop(dpd: np.ndarray, con_leg: np.ndarray, con_a: np.ndarray, p_con: np.ndarray, m: int) -> bool:
     """De Geeter's test: stop when no row has max_k(D_jk² P_kk) / (D_j P D_jᵀ) < 100."""
     for j in range(m):
-        den = ws.dpd[j, j]
+        den = dpd[j, j]
         if den < 1e-10:
             continue
-        a0 = 3 + 3 * ws.con_leg[j]
+        a0 = 3 + 3 * con_leg[j]
         num = 0.0
         for i in range(3):
-            a2 = ws.con_a[j, i] * ws.con_a[j, i]
-            num = max(num, a2 * ws.p_con[i, i], a2 * ws.p_con[a0 + i, a0 + i])
+            a2 = con_a[j, i] * con_a[j, i]
+            num = max(num, a2 * p_con[i, i], a2 * p_con[a0 + i, a0 + i])
         if num / den < 100.0:
             return False
     return True
 
 
-@kernel
-def knee_upper_limits(ws: Workspace, x: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray,
-                      st: CoreSettings) -> None:
-    """Upper knee limit of this sample's constraint update: the model's, or the paper's cap (spec 5.3)."""
+@kernel(inline=True)
+def knee_upper_limits(knee_measured: np.ndarray, knee_upper: np.ndarray, x: np.ndarray, geo_k: np.ndarray,
+                      knee_limits: np.ndarray, st: CoreSettings) -> None:
+    """Upper knee limit of this sample's constraint update (into ``knee_upper``): the model's, or the paper's
+    cap (spec 5.3)."""
     for leg in range(2):
         upper = knee_limits[leg, 1]
         if st.cap_knee_at_update:
-            cap = ws.knee_measured[leg] if st.with_distances else knee_angle(geo_k[leg], x[0:3],
-                                                                             x[3 + 3 * leg:6 + 3 * leg])
+            cap = knee_measured[leg] if st.with_distances else knee_angle(geo_k[leg], x[0:3],
+                                                                          x[3 + 3 * leg:6 + 3 * leg])
             if math.isfinite(cap):
                 upper = max(min(upper, cap), knee_limits[leg, 0])
-        ws.knee_upper[leg] = upper
+        knee_upper[leg] = upper
 
 
 @kernel
 def constrain(ws: Workspace, x: np.ndarray, P: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray,
               st: CoreSettings, counters: np.ndarray) -> None:
     """Constraint update of spec 5: x is replaced by the constrained state; P (P⁺) is left as is."""
-    knee_upper_limits(ws, x, geo_k, knee_limits, st)
-    xc, pc = ws.x_con, ws.p_con
+    _constrain(ws.x_con, ws.p_con, ws.step, ws.dp, ws.dpd, ws.w, ws.z, ws.con_leg, ws.con_a, ws.con_r, ws.small,
+               ws.chol, ws.knee_upper, ws.vec3, ws.knee_measured, x, P, geo_k, knee_limits, st, counters)
+
+
+@kernel(inline=True)
+def _constrain(xc: np.ndarray, pc: np.ndarray, step: np.ndarray, dp: np.ndarray, dpd: np.ndarray, w: np.ndarray,
+               z: np.ndarray, con_leg: np.ndarray, con_a: np.ndarray, con_r: np.ndarray, small: np.ndarray,
+               chol: np.ndarray, knee_upper: np.ndarray, vec3: np.ndarray, knee_measured: np.ndarray, x: np.ndarray,
+               P: np.ndarray, geo_k: np.ndarray, knee_limits: np.ndarray, st: CoreSettings,
+               counters: np.ndarray) -> None:
+    """:func:`constrain` on the work arrays it uses."""
+    knee_upper_limits(knee_measured, knee_upper, x, geo_k, knee_limits, st)
     xc[:] = x
     pc[:, :] = P[0:9, :]
     if st.solver == SOLVER_PROJECTION:
         for _ in range(st.projection_iterations):
-            m = constraint_rows(ws, xc, geo_k, knee_limits, counters)
+            m = _constraint_rows(con_leg, con_a, con_r, knee_upper, vec3, xc, geo_k, knee_limits, counters)
             worst = 0.0
             for j in range(m):
-                worst = max(worst, abs(ws.con_r[j]))
+                worst = max(worst, abs(con_r[j]))
             if worst < 1e-10:
                 break
-            _constraint_products(ws, m, pc)
-            if not _solve_and_step(ws, m, 1.0):
+            _constraint_products(dp, dpd, con_leg, con_a, m, pc)
+            if not _solve_and_step(small, chol, dpd, dp, con_r, z, step, m, 1.0):
                 counters[C.constraint_failures] += 1
                 break
-            if _limit_step(ws, st, counters, False) < 0:
+            if _limit_step(step, st, counters, False) < 0:
                 break
             for c in range(N_STATE):
-                xc[c] += ws.step[c]
+                xc[c] += step[c]
             counters[C.constraint_iterations] += 1
     else:
         for i in range(st.sckf_max_iterations + 1):
-            m = constraint_rows(ws, xc, geo_k, knee_limits, counters)
-            _constraint_products(ws, m, pc)
-            if _sckf_should_stop(ws, m):
+            m = _constraint_rows(con_leg, con_a, con_r, knee_upper, vec3, xc, geo_k, knee_limits, counters)
+            _constraint_products(dp, dpd, con_leg, con_a, m, pc)
+            if _sckf_should_stop(dpd, con_leg, con_a, pc, m):
                 break
             # R_i = 0.1 D P Dᵀ e^-i, so D P Dᵀ + R_i = (1 + 0.1 e^-i) D P Dᵀ
-            if not _solve_and_step(ws, m, 1.0 + 0.1 * math.exp(-i)):
+            if not _solve_and_step(small, chol, dpd, dp, con_r, z, step, m, 1.0 + 0.1 * math.exp(-i)):
                 counters[C.constraint_failures] += 1
                 break
-            guard = _limit_step(ws, st, counters, i == st.sckf_max_iterations)
+            guard = _limit_step(step, st, counters, i == st.sckf_max_iterations)
             if guard < 0:
                 break
             if guard > 0:  # a scaled step: taken without the covariance reduction of a full one
                 for c in range(N_STATE):
-                    xc[c] += ws.step[c]
+                    xc[c] += step[c]
                 counters[C.constraint_iterations] += 1
                 continue
             # P~ <- P~ - K D P~ (Joseph's form for this gain; only rows 0..8 are read again)
             for j in range(m):
                 for c in range(N_STATE):
-                    ws.w[j, c] = ws.dp[j, c]
-            _cholesky_solve_rows(ws.chol, m, ws.w[:m])
+                    w[j, c] = dp[j, c]
+            _cholesky_solve_rows(chol, m, w[:m])
             for j in range(m):
                 for r in range(9):
-                    coef = ws.dp[j, r]
+                    coef = dp[j, r]
                     for c in range(N_STATE):
-                        pc[r, c] -= coef * ws.w[j, c]
+                        pc[r, c] -= coef * w[j, c]
             for c in range(N_STATE):
-                xc[c] += ws.step[c]
+                xc[c] += step[c]
             counters[C.constraint_iterations] += 1
     x[:] = xc
 
@@ -971,19 +1024,24 @@ def filter_step(k: int, x: np.ndarray, P: np.ndarray, u: np.ndarray, foot_statio
     if x_prior.shape[0] == N_STATE:
         x_prior[:] = x
         P_prior[:, :] = P
-    n = measurement_rows(ws, st, x, P, foot_stationary, floor_z, pelvis_z0, counters)
+    index, coef, nnz, y, r = ws.row_index, ws.row_coef, ws.row_nnz, ws.row_y, ws.row_r
+    small, chol, z, w = ws.small, ws.chol, ws.z, ws.step
+    n = _measurement_rows(index, coef, nnz, y, r, small, chol, z, w, st, x, P, foot_stationary, floor_z, pelvis_z0,
+                          counters)
     if st.with_distances:
-        n = distance_rows(ws, n, x, P, distances, geo_k, knee_limits, st, counters)
+        n = _distance_rows(index, coef, nnz, y, r, small, chol, z, w, ws.knee_measured, ws.knee_predicted,
+                           ws.rejected_streak, ws.vec3, n, x, P, distances, geo_k, knee_limits, st, counters)
     else:
         for leg in range(2):
             ws.knee_measured[leg] = np.nan
-    update(ws, n, x, P, st)
-    check_covariance(ws, P, st, counters)
+    _update(ws.ph, index, coef, nnz, y, r, n, x, P, st)
+    check_covariance(chol, P, st, counters)
     for i in range(N_STATE):
         if not math.isfinite(x[i]):
             counters[C.non_finite_states] += 1
             return False
-    constrain(ws, x, P, geo_k, knee_limits, st, counters)
+    _constrain(ws.x_con, ws.p_con, ws.step, ws.dp, ws.dpd, ws.w, z, ws.con_leg, ws.con_a, ws.con_r, small, chol,
+               ws.knee_upper, ws.vec3, ws.knee_measured, x, P, geo_k, knee_limits, st, counters)
     if x_post.shape[0] == N_STATE:
         x_post[:] = x
         P_post[:, :] = P
@@ -1084,7 +1142,7 @@ class ConstrainedKalmanFilter:
             n = distance_rows(ws, n, self.x, self.P, np.asarray(distances_m, dtype=float), geo_k,
                               self.knee_limits_rad, st, self.counters)
         update(ws, n, self.x, self.P, st)
-        check_covariance(ws, self.P, st, self.counters)
+        check_covariance(ws.chol, self.P, st, self.counters)
         return ws.knee_measured.copy()
 
     def constrain(self, geo_k: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 import numpy as np
 
@@ -49,8 +49,9 @@ _AOT: dict[str, Any] = {}  # "loaded": (module, exports) or None, once looked up
 class Kernel:
     """A numba function not yet compiled in this process (see the module docstring)."""
 
-    def __init__(self, py_func: Callable[..., Any]) -> None:
+    def __init__(self, py_func: Callable[..., Any], inline: bool = False) -> None:
         self.py_func = py_func
+        self.inline = inline
         self.key = f"{py_func.__module__}.{py_func.__qualname__}"
         self.__name__ = py_func.__name__
         self.__qualname__ = py_func.__qualname__
@@ -71,26 +72,45 @@ class Kernel:
         return f"<kernel {self.key}>"
 
 
-def kernel(func: F) -> F:
-    """Mark ``func`` as a kernel (nopython, cached); see the module docstring."""
-    if "njit" in _NUMBA:  # numba already in use: a dispatcher straight away
-        k = Kernel(func)
-        k.dispatcher = _compiled(_NUMBA["njit"], func)
-        _REGISTRY[k.key] = k
-        return k.dispatcher
-    k = Kernel(func)
+@overload
+def kernel(func: F) -> F: ...
+
+
+@overload
+def kernel(*, inline: bool = ...) -> Callable[[F], F]: ...
+
+
+def kernel(func: Any = None, *, inline: bool = False) -> Any:
+    """Mark ``func`` as a kernel (nopython, cached); see the module docstring.
+
+    ``@kernel(inline=True)`` marks a small helper that numba inlines into every
+    kernel calling it (``inline="always"``): no call, and none of the reference
+    counting of the arrays passed to it, which dominated the filter's time
+    (``benchmarks/speed.py``). A Python call of it still runs it on its own.
+    """
+    if func is None:
+        return lambda f: _register(f, inline)
+    return _register(func, inline)
+
+
+def _register(func: Callable[..., Any], inline: bool) -> Any:
+    k = Kernel(func, inline)
     _REGISTRY[k.key] = k
-    return k  # type: ignore[return-value]
+    if "njit" in _NUMBA:  # numba already in use: a dispatcher straight away
+        k.dispatcher = _compiled(_NUMBA["njit"], k)
+        return k.dispatcher
+    return k
 
 
-def _compiled(njit: Callable[..., Any], func: Callable[..., Any]) -> Any:
-    """numba's dispatcher of ``func``, cached on disk where numba can write (else compiled in every process)."""
+def _compiled(njit: Callable[..., Any], k: Kernel) -> Any:
+    """numba's dispatcher of kernel ``k``, cached on disk where numba can write (else compiled in every process)."""
+    options: dict[str, Any] = {"inline": "always"} if k.inline else {}
     try:
-        return njit(cache=True)(func)
+        return njit(cache=True, **options)(k.py_func)
     except RuntimeError as exc:  # "cannot cache function ...: no locator available" (no writable place)
         if "cannot cache" not in str(exc):
             raise
-        return njit(func)
+        return njit(**options)(k.py_func)
 
 
 def use_numba() -> None:
@@ -101,7 +121,7 @@ def use_numba() -> None:
 
     _NUMBA["njit"] = njit
     for k in _REGISTRY.values():
-        k.dispatcher = _compiled(njit, k.py_func)
+        k.dispatcher = _compiled(njit, k)
     by_kernel = {id(k): k.dispatcher for k in _REGISTRY.values()}
     for name, module in list(sys.modules.items()):
         if not (name == "ckf_pin" or name.startswith("ckf_pin.")) or module is None:

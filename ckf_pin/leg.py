@@ -40,7 +40,7 @@ H, V0, S, A = 0, 1, 2, 3
 
 
 # --------------------------------------------------------------------------- 3-vector helpers
-@kernel
+@kernel(inline=True)
 def dot3(a: np.ndarray, b: np.ndarray) -> float:
     """Dot product of two 3-vectors."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -81,7 +81,7 @@ def pelvis_to_ankle_into(g: np.ndarray, knee_flexion_rad: float, out: np.ndarray
         out[i] = g[H, i] + (g[V0, i] * c + axv * s + g[A, i] * (adv * (1.0 - c))) + g[S, i]
 
 
-@kernel
+@kernel(inline=True)
 def pelvis_to_ankle(g: np.ndarray, knee_flexion_rad: float) -> np.ndarray:
     """tau(theta): mid-pelvis to ankle joint centre, world, m."""
     out = np.empty(3)
@@ -89,7 +89,7 @@ def pelvis_to_ankle(g: np.ndarray, knee_flexion_rad: float) -> np.ndarray:
     return out
 
 
-@kernel
+@kernel(inline=True)
 def pelvis_to_ankle_derivative(g: np.ndarray, knee_flexion_rad: float) -> np.ndarray:
     """d tau / d theta, m/rad."""
     return -cross3(g[A], rotate3(g[A], -knee_flexion_rad, g[V0]))
@@ -192,7 +192,7 @@ def knee_from_distance(g: np.ndarray, distance_m: float, predicted_knee_rad: flo
 
 
 # --------------------------------------------------------------------------- constraints (spec 5)
-@kernel
+@kernel(inline=True)
 def thigh_vector(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> np.ndarray:
     """f(x): knee-to-hip vector implied by the state positions, world, m."""
     out = np.empty(3)
@@ -201,7 +201,7 @@ def thigh_vector(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> np
     return out
 
 
-@kernel
+@kernel(inline=True)
 def _angle_terms(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> tuple[float, float]:
     """(a x v0) . u and v0_perp . u for u = -f (the knee-to-hip vector reversed), without temporaries."""
     adv = g[A, 0] * g[V0, 0] + g[A, 1] * g[V0, 1] + g[A, 2] * g[V0, 2]
@@ -214,14 +214,14 @@ def _angle_terms(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> tu
     return y, x
 
 
-@kernel
+@kernel(inline=True)
 def knee_angle(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> float:
     """Knee flexion implied by the state positions, rad."""
     y, x = _angle_terms(g, mid_pelvis, ankle)
     return -math.atan2(y, x)
 
 
-@kernel
+@kernel(inline=True)
 def knee_angle_gradient_into(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray, out: np.ndarray) -> None:
     """d theta / d p_MP (rad/m) written into out (d theta / d p_A is its negative)."""
     y, x = _angle_terms(g, mid_pelvis, ankle)
@@ -241,7 +241,7 @@ def knee_angle_gradient(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray
     return out
 
 
-@kernel
+@kernel(inline=True)
 def hinge_residual(g: np.ndarray, mid_pelvis: np.ndarray, ankle: np.ndarray) -> float:
     """a . f + a . v0, m: zero when the thigh is perpendicular to the knee axis like the model's."""
     v = 0.0

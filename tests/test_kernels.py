@@ -143,3 +143,18 @@ def test_a_build_for_another_source_or_a_broken_one_is_not_used(use_build, tmp_p
     monkeypatch.setenv(kernels.ENV_MODE, "jit")
     kernels.reset()
     assert kernels._load() is None and "off" in kernels.aot_status()
+
+
+def test_an_inline_kernel_is_inlined_by_numba_and_still_callable_from_python():
+    """``@kernel(inline=True)`` reaches numba as ``inline="always"``; called from Python it runs on its own."""
+    code = ("import numpy as np\n"
+            "from ckf_pin import ckf, kernels, leg\n"
+            "kernels.use_numba()\n"
+            "assert kernels._REGISTRY['ckf_pin.leg.dot3'].inline\n"
+            "assert leg.dot3.targetoptions.get('inline') == 'always', leg.dot3.targetoptions\n"
+            "assert not kernels._REGISTRY['ckf_pin.ckf.run_filter'].inline\n"
+            "a, b = np.array([1.0, -2.0, 0.5]), np.array([3.0, 0.25, 4.0])\n"
+            "assert leg.dot3(a, b) == 1.0 * 3.0 - 2.0 * 0.25 + 0.5 * 4.0\n")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_DISABLE_JIT"}
+    done = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
