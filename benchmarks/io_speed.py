@@ -134,6 +134,21 @@ def ensure_build() -> str:
     return kernels.aot_status()
 
 
+def ensure_bytecode() -> str:
+    """The package's modules compiled to bytecode, as ``pip install`` leaves them.
+
+    An editable install compiles on first import, unless ``PYTHONDONTWRITEBYTECODE``
+    is set (as on some CI machines): every run would then compile the sources again.
+    """
+    import compileall
+
+    import ckf_pin
+
+    package = Path(ckf_pin.__file__).parent
+    compileall.compile_dir(str(package), quiet=1)
+    return f"bytecode: {package} compiled first (what pip install does)"
+
+
 def best(cmd: list[str], env: dict | None = None, repeat: int = 2) -> tuple[float, float]:
     measure(cmd, env)  # warm-up: numba's cache, the page cache
     runs = [measure(cmd, env) for _ in range(repeat)]
@@ -156,6 +171,7 @@ def main() -> None:
         lines.append(f"trial: {frames} frames ({args.seconds:g} s at 100 Hz), `ckf-pin run` as a subprocess, "
                      "wall time best of 2 after a warm-up run")
         lines.append(f"kernels: {ensure_build()}; 'numba JIT' rows: the same with {kernels.ENV_MODE}=jit")
+        lines.append(ensure_bytecode())
         jit_env = dict(os.environ, **{kernels.ENV_MODE: "jit"})
         for fmt, path in trials.items():
             for causal in (False, True):

@@ -210,12 +210,13 @@ def _parquet_file(path: Path) -> Any:
 def _parquet_columns(path: Path, pf: Any, columns: Sequence[str] | None) -> list[str]:
     import pyarrow as pa
 
-    names = list(pf.schema_arrow.names)
+    schema = pf.schema_arrow  # a property that converts the Parquet schema on every access
+    names = list(schema.names)
     wanted = names if columns is None else list(columns)
     for name in wanted:
         if name not in names:
             continue
-        kind = pf.schema_arrow.field(name).type
+        kind = schema.field(name).type
         if not (pa.types.is_floating(kind) or pa.types.is_integer(kind) or pa.types.is_boolean(kind)
                 or pa.types.is_null(kind)):
             raise InputError(str(path), name, f"column of type {kind}; expected numbers")
@@ -295,7 +296,8 @@ def _read_parquet(path: Path, columns: Sequence[str] | None, max_rows: int | Non
             table = pf.read(columns=names)
         else:
             batch = next(pf.iter_batches(batch_size=max(1, max_rows), columns=names), None)
-            schema = pa.schema([pf.schema_arrow.field(n) for n in names])
+            arrow_schema = pf.schema_arrow
+            schema = pa.schema([arrow_schema.field(n) for n in names])
             table = pa.Table.from_batches([] if batch is None else [batch], schema=schema)
     except (pa.ArrowInvalid, OSError) as exc:
         raise InputError(str(path), "file", f"not a readable Parquet file: {exc}") from None
