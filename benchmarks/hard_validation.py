@@ -233,7 +233,9 @@ def selection() -> dict[str, dict]:
     The grid varies one thing from the defaults of the time it was run (hard_selection.txt: the
     shank-rate detector at 2 rad/s and the 10-sample shortest run, gate re-acquisition, central
     differences, "scaled" knee-angle pseudo-measurement). Its 10-sample run and 3 rad/s rows were
-    not adopted: see DEFAULT_STEP_MIN_RUN_SAMPLES in ckf_pin/estimator.py.
+    not adopted: see DEFAULT_STEP_MIN_RUN_SAMPLES in ckf_pin/estimator.py. Nor were the shorter
+    variance windows (0.1 and 0.15 s, for the short stances of running): mixed on the suite (better
+    for causal CKF-3IMU, worse for smoothed CKF-3IMU, equal for CKF-3IMU+D).
     """
     out: dict[str, dict] = {}
     for mode in ("causal", "smoothed"):
@@ -247,6 +249,8 @@ def selection() -> dict[str, dict]:
         for gyro in (1.5, 3.0):
             out[f"{mode} detector {gyro:g} rad/s"] = {"mode": mode, "step_gyro_max_rad_s": gyro}
         out[f"{mode} + mean|u| < 2 m/s2"] = {"mode": mode, "step_acc_mean_max_m_s2": 2.0}
+        for window in (0.1, 0.15):  # the variance window (default 0.25 s): short stances of running
+            out[f"{mode} detector window {window:g} s"] = {"mode": mode, "step_window_s": window}
         for run in (10, 15):  # the shortest kept stationary run (default 6 samples)
             out[f"{mode} shortest run {run} samples"] = {"mode": mode, "step_min_run_samples": run}
     for cutoff in (0.0, 1.5, 6.0):
