@@ -12,7 +12,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from .kernels import kernel
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
 """Gravity vector in the world frame, m/s²."""
@@ -85,31 +89,46 @@ def matrix_to_quat_wxyz(rotation: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, shape (..., 4)
+        With a NaN component where a matrix has a non-finite element.
     """
     r = np.asarray(rotation, dtype=float)
-    flat = r.reshape(-1, 3, 3)
-    # Shepperd's method: build the quaternion from its largest component (numerically safe)
-    diag = np.stack([flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2]], axis=1)
-    trace = diag.sum(axis=1)
-    choice = np.argmax(np.column_stack([diag, trace]), axis=1)
-    xyzw = np.empty((len(flat), 4))
-    from_trace = choice == 3
-    m = flat[from_trace]
-    xyzw[from_trace] = np.column_stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
-                                        m[:, 1, 0] - m[:, 0, 1], 1.0 + trace[from_trace]])
-    for i in range(3):
-        j, k = (i + 1) % 3, (i + 2) % 3
-        sel = choice == i
-        m = flat[sel]
-        xyzw[sel, i] = 1.0 - trace[sel] + 2.0 * m[:, i, i]
-        xyzw[sel, j] = m[:, j, i] + m[:, i, j]
-        xyzw[sel, k] = m[:, k, i] + m[:, i, k]
-        xyzw[sel, 3] = m[:, k, j] - m[:, j, k]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        xyzw /= np.linalg.norm(xyzw, axis=1, keepdims=True)
-    wxyz = xyzw[:, [3, 0, 1, 2]]
-    wxyz *= np.where(wxyz[:, :1] < 0, -1.0, 1.0)
-    return wxyz.reshape(r.shape[:-2] + (4,))
+    flat = np.ascontiguousarray(r.reshape(-1, 3, 3))
+    if not flat.flags.writeable:  # the compiled kernel's argument type (a read-only array is another type)
+        flat = flat.copy()
+    return _matrix_to_quat_wxyz(flat).reshape(r.shape[:-2] + (4,))
+
+
+@kernel
+def _matrix_to_quat_wxyz(flat: np.ndarray) -> np.ndarray:
+    """Shepperd's method, matrix by matrix: the quaternion from its largest component (numerically safe)."""
+    out = np.empty((flat.shape[0], 4))
+    q = np.empty(4)  # x, y, z, w
+    for k in range(flat.shape[0]):
+        m = flat[k]
+        trace = m[0, 0] + m[1, 1] + m[2, 2]
+        # the first largest of the diagonal and the trace (a NaN counts as largest, as in np.argmax)
+        choice, best = 0, m[0, 0]
+        for c, v in ((1, m[1, 1]), (2, m[2, 2]), (3, trace)):
+            if not best >= best:  # best is NaN
+                break
+            if v > best or not v >= v:
+                choice, best = c, v
+        if choice == 3:
+            q[0], q[1], q[2], q[3] = m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1], 1.0 + trace
+        else:
+            i = choice
+            j, kk = (i + 1) % 3, (i + 2) % 3
+            q[i] = 1.0 - trace + 2.0 * m[i, i]
+            q[j] = m[j, i] + m[i, j]
+            q[kk] = m[kk, i] + m[i, kk]
+            q[3] = m[kk, j] - m[j, kk]
+        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        sign = -1.0 if q[3] / norm < 0 else 1.0
+        out[k, 0] = q[3] / norm * sign
+        out[k, 1] = q[0] / norm * sign
+        out[k, 2] = q[1] / norm * sign
+        out[k, 3] = q[2] / norm * sign
+    return out
 
 
 def quat_wxyz_to_pinocchio(quat_wxyz: np.ndarray) -> np.ndarray:

@@ -33,7 +33,7 @@ import numpy as np
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-KERNEL_MODULES = ("ckf", "leg", "preprocessing", "smoother", "smoothing")
+KERNEL_MODULES = ("conventions", "ckf", "leg", "preprocessing", "smoother", "smoothing")
 """Modules of ``ckf_pin`` that define kernels (their source is what a build is keyed on)."""
 
 ENV_MODE = "CKF_PIN_KERNELS"

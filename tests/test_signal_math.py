@@ -25,6 +25,15 @@ def test_quaternion_conversions_equal_scipy():
     np.testing.assert_allclose(quat_wxyz_to_matrix(back), expected, atol=1e-14)
     assert quat_wxyz_to_matrix(q[0]).shape == (3, 3) and matrix_to_quat_wxyz(np.eye(3)).shape == (4,)
     assert np.all(np.isnan(quat_wxyz_to_matrix(np.array([np.nan, 0.0, 0.0, 0.0]))))
+    # the compiled matrix-to-quaternion: half-turns about each axis, non-finite matrices, read-only input
+    turns = np.stack([np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])])
+    np.testing.assert_allclose(np.abs(matrix_to_quat_wxyz(turns)), np.eye(4)[1:], atol=1e-15)
+    broken = np.repeat(np.eye(3)[None], 3, axis=0)
+    broken[0, 0, 1], broken[1, 2, 2], broken[2, 1, 1] = np.nan, np.inf, -np.inf
+    assert np.all(np.isnan(matrix_to_quat_wxyz(broken)).any(axis=1))  # never a finite quaternion
+    frozen = expected.copy()
+    frozen.flags.writeable = False
+    np.testing.assert_array_equal(matrix_to_quat_wxyz(frozen), back)
 
 
 @pytest.mark.parametrize(("cutoff_hz", "rate_hz"), [(6.0, 100.0), (0.6, 100.0), (10.0, 120.0), (45.0, 100.0)])
