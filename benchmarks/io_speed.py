@@ -2,14 +2,16 @@
 
 Usage::
 
-    python benchmarks/io_speed.py [--baseline 30653e5] [--long] [-o docs/results/io.txt]
+    python benchmarks/io_speed.py [--baseline 30653e5] [--long] [--target-runs 15] [-o docs/results/io.txt]
 
 * **speed**: ``ckf-pin run`` as a subprocess (interpreter start, imports,
   reading, filtering, writing), wall time, best of 2 after a warm-up run that
   fills numba's cache, on a 4-minute 100 Hz synthetic walk (24,000 frames)
   written as CSV and as Parquet; smoothed (default) and ``--causal``; each with
   the ahead-of-time kernels (``ckf-pin build-kernels``, built first if missing)
-  and with numba's JIT (``CKF_PIN_KERNELS=jit``).
+  and with numba's JIT (``CKF_PIN_KERNELS=jit``). The issue's targets (the
+  causal run from CSV and from Parquet) are checked on the median of
+  ``--target-runs`` (15) further runs, with their fastest and slowest.
 * **memory** (``--long``): peak RSS of ``ckf-pin run`` on 1-hour and 10-hour
   trials made by tiling a 5-minute synthetic walk (written chunk by chunk with
   :class:`ckf_pin.tableio.TableWriter`): causal for both, smoothed for 1 hour.
@@ -160,6 +162,7 @@ def main() -> None:
     ap.add_argument("--baseline", default="30653e5")
     ap.add_argument("--seconds", type=float, default=240.0)
     ap.add_argument("--long", action="store_true", help="also 1-hour and 10-hour trials (peak RSS)")
+    ap.add_argument("--target-runs", type=int, default=15, help="runs whose median is checked against the targets")
     ap.add_argument("-o", "--output", default=str(REPO / "docs/results/io.txt"))
     args = ap.parse_args()
     lines = []
@@ -179,6 +182,12 @@ def main() -> None:
                     wall, rss = best(run_cmd(path, tmp / f"e.{fmt}", causal), env)
                     key = f"current {fmt} {'causal' if causal else 'smoothed'}{label}"
                     results[key] = {"wall_s": wall, "frames_per_s": frames / wall, "peak_rss_mib": rss}
+        # the targets: the median of more runs, as the best of 2 moves with this shared machine's load
+        for fmt, path in trials.items():
+            walls = sorted(measure(run_cmd(path, tmp / f"e.{fmt}", True))[0] for _ in range(args.target_runs))
+            results[f"current {fmt} causal, median of {args.target_runs}"] = {
+                "wall_s": float(np.median(walls)), "frames_per_s": frames / float(np.median(walls)),
+                "fastest_s": walls[0], "slowest_s": walls[-1]}
         with baseline_env(args.baseline) as env:
             wall, rss = best(run_cmd(trials["csv"], tmp / "b.csv", False, baseline=True), env)
             results[f"{args.baseline} csv causal (its only mode)"] = {"wall_s": wall, "frames_per_s": frames / wall,
@@ -200,12 +209,16 @@ def main() -> None:
                     results[label] = {"wall_s": wall, "frames_per_s": n / wall, "peak_rss_mib": rss}
                     print(label, results[label], f"({time.perf_counter() - t0:.0f} s)", flush=True)
     for key, r in results.items():
+        if "median" in key:
+            lines.append(f"{key:42s} {r['frames_per_s']:8.0f} frames/s ({r['wall_s']:6.2f} s; runs "
+                         f"{r['fastest_s']:.2f}-{r['slowest_s']:.2f} s)")
+            continue
         lines.append(f"{key:42s} {r['frames_per_s']:8.0f} frames/s ({r['wall_s']:6.1f} s)  "
                      f"peak RSS {r['peak_rss_mib']:6.0f} MiB")
     for fmt, target in (("csv", 25000.0), ("parquet", 40000.0)):  # issue 12, the causal run
-        got = results[f"current {fmt} causal"]["frames_per_s"]
-        lines.append(f"{'PASS' if got >= target else 'FAIL'}  causal `ckf-pin run` from {fmt}: {got:.0f} frames/s "
-                     f"(target >= {target:.0f})")
+        got = results[f"current {fmt} causal, median of {args.target_runs}"]["frames_per_s"]
+        lines.append(f"{'PASS' if got >= target else 'FAIL'}  causal `ckf-pin run` from {fmt}, median of "
+                     f"{args.target_runs} runs: {got:.0f} frames/s (target >= {target:.0f})")
     lines.append("machine: 2 cores, shared with other work during the run (numbers are indicative)")
     text = "\n".join(lines) + "\n"
     print(text)

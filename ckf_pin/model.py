@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pinocchio as pin
 
 from .checks import MAX_KNEE_AXIS_TILT_RAD
 from .conventions import (
@@ -26,6 +26,16 @@ from .conventions import (
 )
 from .errors import ModelError
 from .leg import LegGeometry
+
+if TYPE_CHECKING:
+    import pinocchio as pin
+
+
+def _pin() -> Any:
+    """Pinocchio, imported on first use (a model loaded from :mod:`ckf_pin.model_cache` may never need it)."""
+    import pinocchio
+
+    return pinocchio
 
 JOINT_CENTRE_FRAMES = ("left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
 SENSOR_FRAMES = tuple(f"{s}_imu" for s in SENSORS)
@@ -80,9 +90,11 @@ class SubjectModel:
     """
 
     def __init__(self, model: pin.Model, source: str = "<model>") -> None:
-        self.model = model
-        self.data = model.createData()
+        self._model: Any = model
+        self._data: Any = model.createData()
+        self._urdf_path: Path | None = None
         self.source = str(source)
+        self._nq = int(model.nq)
         self._validate_names()
         self._frame_ids = {name: model.getFrameId(name) for name in REQUIRED_FRAMES}
         self._joint_ids = {name: model.getJointId(name) for name in REQUIRED_JOINTS}
@@ -92,26 +104,105 @@ class SubjectModel:
 
         check_model_geometry(self)  # as strict as calibration: a hand-edited URDF must still be a human
 
+    @property
+    def model(self) -> pin.Model:
+        """The Pinocchio model (built from the URDF on first use when the load came from the cache)."""
+        if self._model is None:
+            assert self._urdf_path is not None
+            self._model = _build_from_urdf(self._urdf_path)
+            self._data = self._model.createData()
+        return self._model
+
+    @property
+    def data(self) -> pin.Data:
+        """The Pinocchio data of :attr:`model` (its work space for kinematics)."""
+        if self._model is None:
+            self.model  # noqa: B018 (builds both)
+        return self._data
+
     # ------------------------------------------------------------------ loading
     @classmethod
     def from_urdf(cls, path: str | Path) -> SubjectModel:
-        """Load a subject URDF (a free-flyer is added at the pelvis)."""
+        """Load a subject URDF (a free-flyer is added at the pelvis).
+
+        What Pinocchio reads from it is kept by :mod:`ckf_pin.model_cache`: a
+        later load of the same bytes takes it from there, and builds the
+        Pinocchio model only when a query needs it.
+        """
+        from . import model_cache
+
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"{path}: " + ("is a directory; expected a subject URDF file" if Path(path).is_dir()
                                             else "model file not found"))
         from .tomlfile import decode_utf8
 
-        decode_utf8(path, path.read_bytes())  # refuse non-UTF-8 text (Pinocchio would read it silently)
-        try:
-            model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
-        except (RuntimeError, ValueError) as exc:
-            raise ModelError(f"{path}: not a loadable URDF: {exc}") from None
-        return cls(model, source=str(path))
+        data = path.read_bytes()
+        decode_utf8(path, data)  # refuse non-UTF-8 text (Pinocchio would read it silently)
+        key = model_cache.cache_key(data)
+        constants = model_cache.load(key)
+        if constants is not None:
+            try:
+                return cls._from_constants(constants, path)
+            except (KeyError, TypeError, ValueError):
+                pass  # a damaged entry: read the URDF again (and rewrite the entry)
+        out = cls(_build_from_urdf(path), source=str(path))
+        out._urdf_path = path
+        model_cache.store(key, out._constants())
+        return out
+
+    def _constants(self) -> dict[str, Any]:
+        """What :meth:`_read_geometry` read from Pinocchio, as JSON values (floats round-trip exactly)."""
+        def arr(v: np.ndarray) -> list:
+            return np.asarray(v, dtype=float).tolist()
+
+        return {
+            "nq": self._nq,
+            "frame_ids": self._frame_ids, "joint_ids": self._joint_ids, "q_index": self._q_index,
+            "pelvis_width": self._pelvis_width, "thigh": self._thigh, "shank": self._shank,
+            "joint_axis_world0": {k: arr(v) for k, v in self._joint_axis_world0.items()},
+            "shank_in_thigh0": {k: arr(v) for k, v in self._shank_in_thigh0.items()},
+            "knee_axis_shank": {k: arr(v) for k, v in self._knee_axis_shank.items()},
+            "leg_in_segments": {k: [arr(x) for x in v] for k, v in self._leg_in_segments.items()},
+            "sensor_placement": {k: [arr(x) for x in v] for k, v in self._sensor_placement.items()},
+            "knee_limits": {k: list(v) for k, v in self._knee_limits.items()},
+        }
+
+    @classmethod
+    def _from_constants(cls, c: dict[str, Any], path: Path) -> SubjectModel:
+        """A model from a cache entry of ``path``; its Pinocchio model is built on first use."""
+        from .checks import check_model_geometry
+
+        out = cls.__new__(cls)
+        out._model = out._data = None
+        out._urdf_path = path
+        out.source = str(path)
+        out._nq = int(c["nq"])
+        out._frame_ids = {k: int(v) for k, v in c["frame_ids"].items()}
+        out._joint_ids = {k: int(v) for k, v in c["joint_ids"].items()}
+        out._q_index = {k: int(v) for k, v in c["q_index"].items()}
+        out._pelvis_width = float(c["pelvis_width"])
+        out._thigh = {s: float(c["thigh"][s]) for s in SIDES}
+        out._shank = {s: float(c["shank"][s]) for s in SIDES}
+        out._joint_axis_world0 = {k: np.array(v, dtype=float) for k, v in c["joint_axis_world0"].items()}
+        out._shank_in_thigh0 = {s: np.array(c["shank_in_thigh0"][s], dtype=float) for s in SIDES}
+        out._knee_axis_shank = {s: np.array(c["knee_axis_shank"][s], dtype=float) for s in SIDES}
+        legs = {s: [np.array(x, dtype=float) for x in c["leg_in_segments"][s]] for s in SIDES}
+        out._leg_in_segments = {s: (h, v0, v1, a) for s, (h, v0, v1, a) in legs.items()}
+        out._sensor_placement = {k: (np.array(c["sensor_placement"][k][0], dtype=float),
+                                     np.array(c["sensor_placement"][k][1], dtype=float)) for k in SENSORS}
+        out._knee_limits = {s: (float(c["knee_limits"][s][0]), float(c["knee_limits"][s][1])) for s in SIDES}
+        missing = [n for n in REQUIRED_FRAMES if n not in out._frame_ids] + [
+            n for n in REQUIRED_JOINTS if n not in out._joint_ids or n not in out._q_index]
+        if missing or set(out._joint_axis_world0) != set(REQUIRED_JOINTS):
+            raise KeyError(f"cache entry lacks {missing}")
+        check_model_geometry(out)
+        return out
 
     @classmethod
     def from_urdf_string(cls, text: str, source: str = "<string>") -> SubjectModel:
         """Load a subject model from URDF text."""
+        pin = _pin()
         try:
             model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
         except (RuntimeError, ValueError) as exc:
@@ -137,6 +228,7 @@ class SubjectModel:
                 raise ModelError(f"{self.source}: joint {name} must be a 1-DoF revolute joint")
 
     def _read_geometry(self) -> None:
+        pin = _pin()
         q0 = pin.neutral(self.model)
         pin.framesForwardKinematics(self.model, self.data, q0)
         pin.computeJointJacobians(self.model, self.data, q0)
@@ -220,6 +312,7 @@ class SubjectModel:
 
     def with_hinge_knees(self) -> SubjectModel:
         """This subject with plain hinge knees: no origin rotation, the axis the shank's y (frames coincide at 0)."""
+        pin = _pin()
         model = pin.Model(self.model)
         for side in SIDES:
             jid = self._joint_ids[f"{side}_knee_flexion"]
@@ -251,7 +344,7 @@ class SubjectModel:
     @property
     def nq(self) -> int:
         """Size of a configuration q (7 free-flyer + 8 joints)."""
-        return self.model.nq
+        return self._nq
 
     # ------------------------------------------------------------------ configurations
     def configuration(
@@ -290,6 +383,7 @@ class SubjectModel:
         point_frames = ["pelvis", *JOINT_CENTRE_FRAMES[:3], *JOINT_CENTRE_FRAMES[3:]]
         pids = [self._frame_ids[f] for f in point_frames]
         sids = [self._frame_ids[f] for f in SEGMENTS]
+        pin = _pin()
         for k, qk in enumerate(qs):
             pin.framesForwardKinematics(self.model, self.data, qk)
             for i, fid in enumerate(pids):
@@ -302,6 +396,7 @@ class SubjectModel:
 
     def frame_placement(self, q: np.ndarray, frame: str) -> tuple[np.ndarray, np.ndarray]:
         """World rotation and position of any model frame at configuration q."""
+        pin = _pin()
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
         fid = self.model.getFrameId(frame)
         if fid >= self.model.nframes:
@@ -416,6 +511,7 @@ class SubjectModel:
                     self._frame_ids[f"{s}_ankle"], self._frame_ids[f"{s}_shank"]) for s in SIDES}
         axis_shank = self._knee_axis_shank
         model, data = self.model, self.data
+        pin = _pin()
         for k in range(n):
             pin.framesForwardKinematics(model, data, q[k])
             for side in SIDES:
@@ -465,3 +561,12 @@ def _axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     a = np.asarray(axis, dtype=float)
     k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def _build_from_urdf(path: Path) -> Any:
+    """Pinocchio's model of a URDF file with a free-flyer root; ModelError if Pinocchio refuses it."""
+    pin = _pin()
+    try:
+        return pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    except (RuntimeError, ValueError) as exc:
+        raise ModelError(f"{path}: not a loadable URDF: {exc}") from None
