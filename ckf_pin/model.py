@@ -8,6 +8,7 @@ queries (forward kinematics, configurations, per-sample leg geometry).
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -109,8 +110,12 @@ class SubjectModel:
         """The Pinocchio model (built from the URDF on first use when the load came from the cache)."""
         if self._model is None:
             assert self._urdf_path is not None
-            self._model = _build_from_urdf(self._urdf_path)
-            self._data = self._model.createData()
+            built = _build_from_urdf(self._urdf_path)
+            fresh = SubjectModel(built, source=self.source)
+            if json.dumps(fresh._constants(), sort_keys=True) != json.dumps(self._constants(), sort_keys=True):
+                raise ModelError(f"{self.source}: the file changed since this model was loaded from it; "
+                                 "load it again")
+            self._model, self._data = built, fresh._data
         return self._model
 
     @property

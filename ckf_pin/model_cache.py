@@ -7,8 +7,8 @@ reads them and of Pinocchio itself, so they are stored under a hash of all
 three (:func:`cache_key`); a load of the same URDF then takes them from here,
 and Pinocchio (about 0.06 s of every ``ckf-pin run``) is imported only when a
 query needs the model itself (forward kinematics, configurations, the viewer).
-An edited URDF, an edited ``model.py`` or ``checks.py``, or another Pinocchio
-build gives another key. A damaged entry is ignored and rewritten.
+An edited URDF, an edited ``model.py``, ``checks.py`` or ``conventions.py``, or
+another Pinocchio build gives another key. A damaged entry is ignored and rewritten.
 
 The entries live in ``models/`` of the kernels' folder
 (:func:`ckf_pin.kernels.kernel_dir`); ``CKF_PIN_MODEL_CACHE=0`` turns the cache off.
@@ -55,7 +55,7 @@ def cache_key(urdf_bytes: bytes) -> str:
     h = hashlib.sha256()
     h.update(f"format {FORMAT}\n".encode())
     h.update(urdf_bytes)
-    for name in ("model.py", "checks.py", "model_cache.py"):
+    for name in ("model.py", "checks.py", "conventions.py", "model_cache.py"):
         h.update((here / name).read_bytes())
     h.update(_pinocchio_tag().encode())
     return h.hexdigest()

@@ -123,3 +123,12 @@ def test_a_run_with_a_cached_model_never_imports_pinocchio(tmp_path):
         assert done.returncode == 0, done.stderr
     assert runs[0].stdout.split()[-1] == "True"  # the first load reads the URDF with Pinocchio
     assert runs[1].stdout.split()[-1] == "False"
+
+
+def test_a_file_changed_after_a_cached_load_is_refused_when_pinocchio_is_needed(tmp_path, cache_dir):
+    path = _urdf(tmp_path)
+    SubjectModel.from_urdf(path)
+    cached = SubjectModel.from_urdf(path)
+    _urdf(tmp_path, scale_shank=1.05)  # edited under the loaded model
+    with pytest.raises(ModelError, match="changed since"):
+        cached.forward_kinematics(np.r_[np.zeros(6), 1.0, np.zeros(cached.nq - 7)])
