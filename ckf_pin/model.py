@@ -149,8 +149,8 @@ class SubjectModel:
         if constants is not None:
             try:
                 return cls._from_constants(constants, path)
-            except (KeyError, TypeError, ValueError):
-                pass  # a damaged entry: read the URDF again (and rewrite the entry)
+            except (KeyError, TypeError, ValueError, AttributeError, IndexError, ModelError):
+                pass  # a damaged entry: read the URDF again (its own error, if any; and rewrite the entry)
         out = cls(_build_from_urdf(path), source=str(path))
         out._urdf_path = path
         model_cache.store(key, out._constants())

@@ -71,8 +71,14 @@ def test_a_damaged_entry_is_ignored_and_rewritten(tmp_path, cache_dir):
     path = _urdf(tmp_path)
     want = SubjectModel.from_urdf(path)._constants()
     (entry,) = cache_dir.glob("*.json")
+    implausible = json.loads(json.dumps(want))
+    implausible["thigh"]["left"] = 5.0  # a 5 m thigh: check_model_geometry refuses it
+    listed = json.loads(json.dumps(want))
+    listed["frame_ids"] = [1, 2]
     for damage in ("{not json", json.dumps({"key": entry.stem, "constants": {"nq": 15}}),
-                   json.dumps({"key": "another", "constants": want})):
+                   json.dumps({"key": "another", "constants": want}),
+                   json.dumps({"key": entry.stem, "constants": implausible}),
+                   json.dumps({"key": entry.stem, "constants": listed})):
         entry.write_text(damage)
         got = SubjectModel.from_urdf(path)
         assert json.dumps(got._constants(), sort_keys=True) == json.dumps(want, sort_keys=True)
