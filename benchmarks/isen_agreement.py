@@ -32,6 +32,9 @@ VENDOR_COLUMNS = {"right_hip_flexion": "Flexo-extensión cadera derecha::Y",
                   "left_knee_flexion": "Flexo-extensión rodilla izquierda::Y"}
 COMMAND = "python benchmarks/isen_agreement.py"
 SENSOR_IDS = {"pelvis": "BOLTWOODITE", "left_shank": "MIARGYRITE", "right_shank": "KARENAI"}
+POINT_NAMES = ("mid_pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
+DETECTOR_WINDOWS_S = (0.1, 0.15)
+"""Shorter stationary-detector windows tried here (the default 0.25 s; hard_selection.txt's "detector window")."""
 # The stated placement (segment_from_sensor, rows = segment x/y/z in sensor axes; the column map's
 # sensor frame is the vendor's: x along the segment, pointing down; z into the body): pelvis sensor on
 # the sacrum (z anterior, y to the left), shank sensors on the front of the shin (z posterior, y to
@@ -150,13 +153,15 @@ def import_checks(sensors: Path) -> dict:
 
 
 def run(data_dir: Path, algorithm: str = "ckf-3imu", init: str = "standing",
-        rate_hz: float | None = None, mounting: str = "none", height_m: float = 1.75, sex: str = "male") -> dict:
+        rate_hz: float | None = None, mounting: str = "none", height_m: float = 1.75, sex: str = "male",
+        settings: dict | None = None) -> dict:
     """Import, estimate and compare; returns the numbers and the settings used.
 
     mounting: "none" (no stated mounting: the estimator's standing start finds them from the quiet
     standing and the swing axis), "stated" (the stated placement with the standing tilt, written to
     trial.toml) or "calibrated" (``calibrate-sensors``: the first 2 s as the static trial, the
-    whole trial as the functional one, written to trial.toml).
+    whole trial as the functional one, written to trial.toml). ``settings``: further
+    :class:`~ckf_pin.estimator.EstimatorSettings` fields (the defaults otherwise).
     """
     from ckf_pin.calibration import dimensions_from_inputs, write_subject_urdf
 
@@ -182,7 +187,7 @@ def run(data_dir: Path, algorithm: str = "ckf-3imu", init: str = "standing",
                                        stated_with_tilt(rec.acc, trial.sampling_rate_hz, NOMINAL_MOUNTING[seg]))
         write_trial(trial_dir, trial)  # what `ckf-pin run isen_trial` then uses
         trial = read_trial(trial_dir)
-    result = Estimator(EstimatorSettings(algorithm=algorithm, init=init)).estimate(trial, model)
+    result = Estimator(EstimatorSettings(algorithm=algorithm, init=init, **(settings or {}))).estimate(trial, model)
     t_ref, ref = read_vendor_angles(angles)
     t_ref = t_ref[t_ref <= trial.time_s[-1]]
     rows = {}
@@ -201,7 +206,10 @@ def run(data_dir: Path, algorithm: str = "ckf-3imu", init: str = "standing",
     mounts = {seg: rec.segment_from_sensor for seg, rec in trial.sensors.items()}
     if mounting == "none":
         mounts = calibrated_mountings(data_dir)
+    ankle_z = np.stack([result.pose.points_world[:, POINT_NAMES.index(f"{s}_ankle"), 2] for s in ("left", "right")],
+                       axis=1)
     return {"rows": rows, "report": report, "pitch": pitch_cc, "trial": trial, "n_ref": len(t_ref),
+            "time_s": result.time_s, "flags": result.pose.foot_stationary, "ankle_z": ankle_z,
             "algorithm": algorithm, "mounting": mounting, "mountings": mounts,
             "init": init, "counters": result.counters}
 
@@ -220,7 +228,19 @@ def calibrated_mountings(data_dir: Path) -> dict[str, np.ndarray]:
     return prepared.start.segment_from_sensor
 
 
-def format_results(res: dict, checks: dict, variants: dict[str, dict]) -> str:
+def window_table(res: dict, seconds: float = 6.0) -> list[str]:
+    """Stationary flags and estimated ankle heights per window of the main run."""
+    t, flags, z = res["time_s"], res["flags"], res["ankle_z"]
+    lines = [f"Stationary-foot flags (fraction of samples) and estimated ankle height (mean, m) per {seconds:g} s,",
+             "main run (left / right):"]
+    for t0 in np.arange(0.0, t[-1] - 1.0, seconds):  # no last window of under a second
+        m = (t >= t0) & (t < t0 + seconds)
+        lines.append(f"  {t0:4.1f}-{min(t0 + seconds, t[-1]):4.1f} s  flags {flags[m, 0].mean():.2f} / "
+                     f"{flags[m, 1].mean():.2f}  ankle height {z[m, 0].mean():+.3f} / {z[m, 1].mean():+.3f}")
+    return lines
+
+
+def format_results(res: dict, checks: dict, variants: dict[str, dict], windows: dict[float, dict]) -> str:
     """The text of docs/results/isen.txt (``res``: the main run, the standing start's own mountings)."""
     trial, report = res["trial"], res["report"]
     acc = {k: float(np.median(np.linalg.norm(v.acc[: int(trial.sampling_rate_hz)], axis=1)))
@@ -266,6 +286,13 @@ def format_results(res: dict, checks: dict, variants: dict[str, dict]) -> str:
                   "orientation check (IMU orientations and mountings only): shank pitch in the pelvis frame vs the",
                   f"vendor's hip minus knee flexion: CC left {pc['left'][2]:.3f}, right {pc['right'][2]:.3f}; "
                   f"RMSE {pc['left'][0]:.1f} / {pc['right'][0]:.1f} deg", ""]
+    lines += window_table(res) + [""]
+    lines += ["Shorter stationary-detector windows (step_window_s; default 0.25 s), mounting as the main result;",
+              "not defaults: mixed on the hard suite (hard_selection.txt, \"detector window\"):"]
+    for window, v in windows.items():
+        knee = [v["rows"][f"{s}_knee_flexion"][2] for s in ("left", "right")]
+        lines.append(f"  {window:g} s: knee flexion CC left {knee[0]:.3f}, right {knee[1]:.3f}, "
+                     f"mean {np.mean(knee):.3f}")
     return "\n".join(lines) + "\n"
 
 
@@ -287,7 +314,8 @@ def main(argv: list[str] | None = None) -> int:
     variants = {"none stated: the standing start's own (the main result)": main_run,
                 "calibrate-sensors (static: first 2 s; functional: the trial)": run(data, mounting="calibrated"),
                 "stated placement + standing tilt": run(data, mounting="stated")}
-    text = format_results(main_run, checks, variants)
+    windows = {w: run(data, mounting="none", settings={"step_window_s": w}) for w in DETECTOR_WINDOWS_S}
+    text = format_results(main_run, checks, variants, windows)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(text)
     print(text, end="")
