@@ -95,7 +95,8 @@ def matrix_to_quat_wxyz(rotation: np.ndarray) -> np.ndarray:
     flat = np.ascontiguousarray(r.reshape(-1, 3, 3))
     if not flat.flags.writeable:  # the compiled kernel's argument type (a read-only array is another type)
         flat = flat.copy()
-    return _matrix_to_quat_wxyz(flat).reshape(r.shape[:-2] + (4,))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # non-finite input (uncompiled runs)
+        return _matrix_to_quat_wxyz(flat).reshape(r.shape[:-2] + (4,))
 
 
 @kernel

@@ -93,7 +93,8 @@ class SubjectModel:
     def __init__(self, model: pin.Model, source: str = "<model>") -> None:
         self._model: Any = model
         self._data: Any = model.createData()
-        self._urdf_path: Path | None = None
+        self._urdf_text: str | None = None  # set (with the key) on a model served from the cache
+        self._cache_key: str | None = None
         self.source = str(source)
         self._nq = int(model.nq)
         self._validate_names()
@@ -109,12 +110,17 @@ class SubjectModel:
     def model(self) -> pin.Model:
         """The Pinocchio model (built from the URDF on first use when the load came from the cache)."""
         if self._model is None:
-            assert self._urdf_path is not None
-            built = _build_from_urdf(self._urdf_path)
+            from . import model_cache
+
+            assert self._urdf_text is not None and self._cache_key is not None
+            pin = _pin()
+            built = pin.buildModelFromXML(self._urdf_text, pin.JointModelFreeFlyer())  # the bytes loaded
             fresh = SubjectModel(built, source=self.source)
             if json.dumps(fresh._constants(), sort_keys=True) != json.dumps(self._constants(), sort_keys=True):
-                raise ModelError(f"{self.source}: the file changed since this model was loaded from it; "
-                                 "load it again")
+                model_cache.discard(self._cache_key)
+                raise ModelError(f"{self.source}: the cached geometry of this file differs from what Pinocchio "
+                                 f"reads from it now (a library changed?); the entry is removed: load it again "
+                                 f"(or set {model_cache.ENV_SWITCH}=0)")
             self._model, self._data = built, fresh._data
         return self._model
 
@@ -143,16 +149,15 @@ class SubjectModel:
         from .tomlfile import decode_utf8
 
         data = path.read_bytes()
-        decode_utf8(path, data)  # refuse non-UTF-8 text (Pinocchio would read it silently)
+        text = decode_utf8(path, data)  # refuse non-UTF-8 text (Pinocchio would read it silently)
         key = model_cache.cache_key(data)
         constants = model_cache.load(key)
         if constants is not None:
             try:
-                return cls._from_constants(constants, path)
-            except (KeyError, TypeError, ValueError, AttributeError, IndexError, ModelError):
+                return cls._from_constants(constants, path, text, key)
+            except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError, ModelError):
                 pass  # a damaged entry: read the URDF again (its own error, if any; and rewrite the entry)
         out = cls(_build_from_urdf(path), source=str(path))
-        out._urdf_path = path
         model_cache.store(key, out._constants())
         return out
 
@@ -174,13 +179,14 @@ class SubjectModel:
         }
 
     @classmethod
-    def _from_constants(cls, c: dict[str, Any], path: Path) -> SubjectModel:
-        """A model from a cache entry of ``path``; its Pinocchio model is built on first use."""
+    def _from_constants(cls, c: dict[str, Any], path: Path, text: str, key: str) -> SubjectModel:
+        """A model from the cache entry ``key`` of ``path`` (whose text is ``text``); Pinocchio's model is built
+        from that text on first use."""
         from .checks import check_model_geometry
 
         out = cls.__new__(cls)
         out._model = out._data = None
-        out._urdf_path = path
+        out._urdf_text, out._cache_key = text, key
         out.source = str(path)
         out._nq = int(c["nq"])
         out._frame_ids = {k: int(v) for k, v in c["frame_ids"].items()}

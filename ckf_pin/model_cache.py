@@ -4,7 +4,7 @@
 Pinocchio model once, at load (segment lengths, joint axes, sensor frames, knee
 limits). Those numbers are a function of the URDF's bytes, of the code that
 reads them and of Pinocchio itself, so they are stored under a hash of all
-three (:func:`cache_key`); a load of the same URDF then takes them from here,
+three (:func:`cache_key`), with a checksum of the numbers; a load of the same URDF then takes them from here,
 and Pinocchio (about 0.06 s of every ``ckf-pin run``) is imported only when a
 query needs the model itself (forward kinematics, configurations, the viewer).
 An edited URDF, an edited ``model.py``, ``checks.py`` or ``conventions.py``, or
@@ -20,6 +20,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -36,14 +37,22 @@ def enabled() -> bool:
 
 
 def _pinocchio_tag() -> str:
-    """Pinocchio's build, from its files (name, size, modification time) without importing it."""
+    """Pinocchio's build, from its files (name, size, modification time) without importing it.
+
+    Its Python package, and the shared libraries beside it that parse the URDF
+    (``libpinocchio*``, ``liburdfdom*``: other wheels of the same installation).
+    """
     spec = importlib.util.find_spec("pinocchio")
     if spec is None or spec.origin is None:
         return "none"
     folder = Path(spec.origin).parent
+    files = [p for p in folder.iterdir() if p.suffix in (".py", ".so", ".pyd")]
+    for lib in {folder.parents[2], folder.parents[3] / "lib"} if len(folder.parents) > 3 else set():
+        if lib.is_dir():
+            files += [p for pattern in ("libpinocchio*", "liburdfdom*") for p in lib.glob(pattern)]
     parts = []
-    for path in sorted(folder.iterdir()):
-        if path.suffix in (".py", ".so", ".pyd") and path.is_file():
+    for path in sorted(set(files)):
+        if path.is_file():
             stat = path.stat()
             parts.append(f"{path.name}:{stat.st_size}:{stat.st_mtime_ns}")
     return "|".join(parts)
@@ -57,8 +66,15 @@ def cache_key(urdf_bytes: bytes) -> str:
     h.update(urdf_bytes)
     for name in ("model.py", "checks.py", "conventions.py", "model_cache.py"):
         h.update((here / name).read_bytes())
-    h.update(_pinocchio_tag().encode())
+    from .kernels import _version
+
+    h.update(f"{sys.version}|numpy {_version('numpy')}|{_pinocchio_tag()}".encode())
     return h.hexdigest()
+
+
+def _checksum(constants: dict[str, Any]) -> str:
+    """Hash of an entry's constants (a damaged entry, however plausible its numbers, does not match)."""
+    return hashlib.sha256(json.dumps(constants, sort_keys=True).encode()).hexdigest()
 
 
 def cache_dir() -> Path:
@@ -75,11 +91,18 @@ def load(key: str) -> dict[str, Any] | None:
     path = cache_dir() / f"{key}.json"
     try:
         entry = json.loads(path.read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
     if not isinstance(entry, dict) or entry.get("key") != key or not isinstance(entry.get("constants"), dict):
         return None
+    if entry.get("checksum") != _checksum(entry["constants"]):
+        return None
     return entry["constants"]
+
+
+def discard(key: str) -> None:
+    """Remove the entry of ``key`` (if any)."""
+    (cache_dir() / f"{key}.json").unlink(missing_ok=True)
 
 
 def store(key: str, constants: dict[str, Any]) -> None:
@@ -92,7 +115,7 @@ def store(key: str, constants: dict[str, Any]) -> None:
         fd, tmp = tempfile.mkstemp(dir=directory, prefix=".model-", suffix=".json")
         try:
             with os.fdopen(fd, "w") as fh:
-                json.dump({"key": key, "constants": constants}, fh)
+                json.dump({"key": key, "checksum": _checksum(constants), "constants": constants}, fh)
             os.chmod(tmp, 0o644)
             os.replace(tmp, directory / f"{key}.json")
         except BaseException:
@@ -100,3 +123,17 @@ def store(key: str, constants: dict[str, Any]) -> None:
             raise
     except OSError:
         return  # a read-only installation: loads stay correct, only slower
+    _prune(directory)
+
+
+MAX_ENTRIES = 256
+"""Entries kept; beyond, the least recently written are removed."""
+
+
+def _prune(directory: Path) -> None:
+    try:
+        entries = sorted(directory.glob("*.json"), key=lambda p: p.stat().st_mtime_ns)
+        for old in entries[:max(0, len(entries) - MAX_ENTRIES)]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        return  # another process pruned the same files

@@ -131,10 +131,57 @@ def test_a_run_with_a_cached_model_never_imports_pinocchio(tmp_path):
     assert runs[1].stdout.split()[-1] == "False"
 
 
-def test_a_file_changed_after_a_cached_load_is_refused_when_pinocchio_is_needed(tmp_path, cache_dir):
+def test_a_cached_model_builds_pinocchio_from_the_bytes_it_loaded(tmp_path, cache_dir, monkeypatch):
+    """Deleting or editing the file after the load, or another working directory, does not matter."""
+    import pickle
+
+    path = _urdf(tmp_path)
+    first = SubjectModel.from_urdf(path)
+    monkeypatch.chdir(tmp_path)
+    cached = SubjectModel.from_urdf("subject.urdf")  # a relative path
+    frozen = pickle.dumps(SubjectModel.from_urdf("subject.urdf"))
+    path.unlink()
+    monkeypatch.chdir(cache_dir.parent.parent)
+    q = np.r_[np.zeros(6), 1.0, np.zeros(first.nq - 7)]
+    q[-1] = 0.5
+    want = first.forward_kinematics(q).points_world
+    np.testing.assert_array_equal(cached.forward_kinematics(q).points_world, want)
+    np.testing.assert_array_equal(pickle.loads(frozen).forward_kinematics(q).points_world, want)
+
+
+def test_a_plausible_but_altered_entry_fails_its_checksum(tmp_path, cache_dir):
+    path = _urdf(tmp_path)
+    first = SubjectModel.from_urdf(path)
+    (entry,) = cache_dir.glob("*.json")
+    data = json.loads(entry.read_text())
+    left, right = data["constants"]["q_index"]["left_knee_flexion"], data["constants"]["q_index"]["right_knee_flexion"]
+    data["constants"]["q_index"]["left_knee_flexion"], data["constants"]["q_index"]["right_knee_flexion"] = right, left
+    entry.write_text(json.dumps(data))  # well-typed, plausible, and wrong: the checksum no longer matches
+    again = SubjectModel.from_urdf(path)
+    assert again._q_index == first._q_index
+    assert again._model is not None  # read with Pinocchio, not served from the entry
+
+
+def test_an_entry_that_pinocchio_no_longer_agrees_with_is_removed_and_refused(tmp_path, cache_dir):
+    """As after a library upgrade the key missed: the first Pinocchio query says so, and the entry goes."""
     path = _urdf(tmp_path)
     SubjectModel.from_urdf(path)
+    (entry,) = cache_dir.glob("*.json")
+    data = json.loads(entry.read_text())
+    true_thigh = data["constants"]["thigh"]["left"]
+    data["constants"]["thigh"]["left"] += 1e-9
+    data["checksum"] = model_cache._checksum(data["constants"])
+    entry.write_text(json.dumps(data))
     cached = SubjectModel.from_urdf(path)
-    _urdf(tmp_path, scale_shank=1.05)  # edited under the loaded model
-    with pytest.raises(ModelError, match="changed since"):
+    assert cached._model is None
+    with pytest.raises(ModelError, match="differs from what Pinocchio reads"):
         cached.forward_kinematics(np.r_[np.zeros(6), 1.0, np.zeros(cached.nq - 7)])
+    assert not entry.exists()
+    assert SubjectModel.from_urdf(path).thigh_length_m("left") == true_thigh
+
+
+def test_the_cache_keeps_a_bounded_number_of_entries(tmp_path, cache_dir, monkeypatch):
+    monkeypatch.setattr(model_cache, "MAX_ENTRIES", 3)
+    for k in range(5):
+        SubjectModel.from_urdf(_urdf(tmp_path, name=f"s{k}.urdf", scale_shank=1.0 + 0.01 * k))
+    assert len(list(cache_dir.glob("*.json"))) == 3
