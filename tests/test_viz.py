@@ -204,9 +204,14 @@ def _gone(pid: int) -> bool:
 def test_live_viewer_serves_the_skeleton_and_stops_cleanly(estimate, tmp_path):
     viewer = _Viewer([str(estimate), "--reference", str(example_path("treadmill_walk"))])
     try:
-        shot = body_mask(screenshot(viewer.url, tmp_path / "live.png", wait_ms=6000))
+        # a live server: a page opened before the first scene has arrived shows only meshcat's controls
+        # (once in CI, on a loaded machine), so up to three looks, each waiting longer
+        for attempt in range(3):
+            shot = body_mask(screenshot(viewer.url, tmp_path / f"live{attempt}.png", wait_ms=6000 + 4000 * attempt))
+            top, bottom = vertical_extent(shot)
+            if shot.sum() > 4000 and bottom - top + 1 >= shot.shape[0] / 3:
+                break
         assert shot.sum() > 4000
-        top, bottom = vertical_extent(shot)
         assert bottom - top + 1 >= shot.shape[0] / 3  # framed as the page is, also while meshes stream in
     finally:
         out = viewer.stop()
