@@ -208,10 +208,10 @@ def test_live_viewer_serves_the_skeleton_and_stops_cleanly(estimate, tmp_path):
         # (once in CI, on a loaded machine), so up to three looks, each waiting longer
         for attempt in range(3):
             shot = body_mask(screenshot(viewer.url, tmp_path / f"live{attempt}.png", wait_ms=6000 + 4000 * attempt))
-            top, bottom = vertical_extent(shot)
-            if shot.sum() > 4000 and bottom - top + 1 >= shot.shape[0] / 3:
+            if shot.sum() > 4000 and np.ptp(np.flatnonzero(shot.any(axis=1))) + 1 >= shot.shape[0] / 3:
                 break
         assert shot.sum() > 4000
+        top, bottom = vertical_extent(shot)
         assert bottom - top + 1 >= shot.shape[0] / 3  # framed as the page is, also while meshes stream in
     finally:
         out = viewer.stop()
