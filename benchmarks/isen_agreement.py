@@ -32,7 +32,6 @@ VENDOR_COLUMNS = {"right_hip_flexion": "Flexo-extensión cadera derecha::Y",
                   "left_knee_flexion": "Flexo-extensión rodilla izquierda::Y"}
 COMMAND = "python benchmarks/isen_agreement.py"
 SENSOR_IDS = {"pelvis": "BOLTWOODITE", "left_shank": "MIARGYRITE", "right_shank": "KARENAI"}
-POINT_NAMES = ("mid_pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
 DETECTOR_WINDOWS_S = (0.1, 0.15)
 """Shorter stationary-detector windows tried here (the default 0.25 s; hard_selection.txt's "detector window")."""
 # The stated placement (segment_from_sensor, rows = segment x/y/z in sensor axes; the column map's
@@ -206,8 +205,7 @@ def run(data_dir: Path, algorithm: str = "ckf-3imu", init: str = "standing",
     mounts = {seg: rec.segment_from_sensor for seg, rec in trial.sensors.items()}
     if mounting == "none":
         mounts = calibrated_mountings(data_dir)
-    ankle_z = np.stack([result.pose.points_world[:, POINT_NAMES.index(f"{s}_ankle"), 2] for s in ("left", "right")],
-                       axis=1)
+    ankle_z = np.stack([result.pose.point(f"{s}_ankle")[:, 2] for s in ("left", "right")], axis=1)
     return {"rows": rows, "report": report, "pitch": pitch_cc, "trial": trial, "n_ref": len(t_ref),
             "time_s": result.time_s, "flags": result.pose.foot_stationary, "ankle_z": ankle_z,
             "algorithm": algorithm, "mounting": mounting, "mountings": mounts,

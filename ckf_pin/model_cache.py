@@ -21,7 +21,6 @@ import importlib.util
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -109,19 +108,15 @@ def store(key: str, constants: dict[str, Any]) -> None:
     """Write the entry of ``key`` (atomically; nothing when the folder is not writable or the cache is off)."""
     if not enabled():
         return
+    from .errors import InputError
+    from .safeio import write_text_atomic
+
     directory = cache_dir()
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=".model-", suffix=".json")
-        try:
-            with os.fdopen(fd, "w") as fh:
-                json.dump({"key": key, "checksum": _checksum(constants), "constants": constants}, fh)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, directory / f"{key}.json")
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    except OSError:
+        write_text_atomic(directory / f"{key}.json",
+                          json.dumps({"key": key, "checksum": _checksum(constants), "constants": constants}))
+    except (OSError, InputError):
         return  # a read-only installation: loads stay correct, only slower
     _prune(directory)
 
