@@ -32,8 +32,18 @@ VENDOR_COLUMNS = {"right_hip_flexion": "Flexo-extensión cadera derecha::Y",
                   "left_knee_flexion": "Flexo-extensión rodilla izquierda::Y"}
 COMMAND = "python benchmarks/isen_agreement.py"
 SENSOR_IDS = {"pelvis": "BOLTWOODITE", "left_shank": "MIARGYRITE", "right_shank": "KARENAI"}
-DETECTOR_WINDOWS_S = (0.1, 0.15)
-"""Shorter stationary-detector windows tried here (the default 0.25 s; hard_selection.txt's "detector window")."""
+NOT_DEFAULT = {
+    "step_window_s 0.1 (default 0.25 s)": ({"step_window_s": 0.1},
+                                            'mixed on the hard suite (hard_selection.txt, "detector window")'),
+    "step_window_s 0.15": ({"step_window_s": 0.15}, "the same"),
+    "sigma2_acc 1000 (default 300)": ({"sigma2_acc": 1000.0},
+                                      "the suite prefers 300 at the paper's pelvis-height prior (hard_selection.txt)"),
+    "sigma2_acc 1e4, pelvis_height_prior_m2 100 (defaults 300, 0.1)": (
+        {"sigma2_acc": 1e4, "pelvis_height_prior_m2": 100.0},
+        "the selection grid's lowest CKF-3IMU point; with it CKF-3IMU+D at 0.1 m loses to CKF-3IMU by over 0.5 deg on "
+        "several movements (hard_selection.txt)"),
+}
+"""Settings tried here that are not defaults: name -> (EstimatorSettings fields, why not)."""
 # The stated placement (segment_from_sensor, rows = segment x/y/z in sensor axes; the column map's
 # sensor frame is the vendor's: x along the segment, pointing down; z into the body): pelvis sensor on
 # the sacrum (z anterior, y to the left), shank sensors on the front of the shin (z posterior, y to
@@ -238,7 +248,7 @@ def window_table(res: dict, seconds: float = 6.0) -> list[str]:
     return lines
 
 
-def format_results(res: dict, checks: dict, variants: dict[str, dict], windows: dict[float, dict]) -> str:
+def format_results(res: dict, checks: dict, variants: dict[str, dict], others: dict[str, dict]) -> str:
     """The text of docs/results/isen.txt (``res``: the main run, the standing start's own mountings)."""
     trial, report = res["trial"], res["report"]
     acc = {k: float(np.median(np.linalg.norm(v.acc[: int(trial.sampling_rate_hz)], axis=1)))
@@ -285,12 +295,12 @@ def format_results(res: dict, checks: dict, variants: dict[str, dict], windows: 
                   f"vendor's hip minus knee flexion: CC left {pc['left'][2]:.3f}, right {pc['right'][2]:.3f}; "
                   f"RMSE {pc['left'][0]:.1f} / {pc['right'][0]:.1f} deg", ""]
     lines += window_table(res) + [""]
-    lines += ["Shorter stationary-detector windows (step_window_s; default 0.25 s), mounting as the main result;",
-              "not defaults: mixed on the hard suite (hard_selection.txt, \"detector window\"):"]
-    for window, v in windows.items():
-        knee = [v["rows"][f"{s}_knee_flexion"][2] for s in ("left", "right")]
-        lines.append(f"  {window:g} s: knee flexion CC left {knee[0]:.3f}, right {knee[1]:.3f}, "
-                     f"mean {np.mean(knee):.3f}")
+    lines += ["Settings that are not defaults (mounting as the main result; chosen on nothing here), knee flexion:"]
+    for name, v in others.items():
+        knee = [v["rows"][f"{s}_knee_flexion"] for s in ("left", "right")]
+        lines += [f"  {name}: CC left {knee[0][2]:.3f}, right {knee[1][2]:.3f}, mean "
+                  f"{np.mean([k[2] for k in knee]):.3f}; RMSE {knee[0][0]:.1f} / {knee[1][0]:.1f} deg",
+                  f"    not a default: {NOT_DEFAULT[name][1]}"]
     return "\n".join(lines) + "\n"
 
 
@@ -312,8 +322,8 @@ def main(argv: list[str] | None = None) -> int:
     variants = {"none stated: the standing start's own (the main result)": main_run,
                 "calibrate-sensors (static: first 2 s; functional: the trial)": run(data, mounting="calibrated"),
                 "stated placement + standing tilt": run(data, mounting="stated")}
-    windows = {w: run(data, mounting="none", settings={"step_window_s": w}) for w in DETECTOR_WINDOWS_S}
-    text = format_results(main_run, checks, variants, windows)
+    others = {name: run(data, mounting="none", settings=kw) for name, (kw, _) in NOT_DEFAULT.items()}
+    text = format_results(main_run, checks, variants, others)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(text)
     print(text, end="")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from copy import deepcopy
 from dataclasses import replace
 
 import numpy as np
@@ -12,6 +13,7 @@ from ckf_pin.urdf import template_path
 
 from ckf_pin import InputError
 from ckf_pin.cli import main
+from ckf_pin.conventions import GRAVITY_WORLD, quat_wxyz_to_matrix
 from ckf_pin.estimator import Estimator, EstimatorSettings
 from ckf_pin.evaluation import evaluate
 from ckf_pin.simulate import SimulationSettings, simulate_trial
@@ -56,6 +58,40 @@ def test_distances_help_on_the_real_trial(results, example_trial):
     assert with_d["knee_flexion"] <= plain["knee_flexion"]
     assert with_d["hip_flexion"] <= plain["hip_flexion"]
     assert with_d["knee_flexion"] < 8.0 and with_d["hip_flexion"] < 8.0
+
+
+def test_pelvis_height_prior_is_a_setting():
+    assert EstimatorSettings(algorithm="ckf-3imu").filter_settings().r_pelvis_z == 0.1  # the paper's (spec 4)
+    assert EstimatorSettings(algorithm="ckf-3imu", paper=True).filter_settings().r_pelvis_z == 0.1
+    assert EstimatorSettings(algorithm="ckf-3imu", pelvis_height_prior_m2=100.0).filter_settings().r_pelvis_z == 100.0
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(InputError, match="pelvis_height_prior_m2"):
+            EstimatorSettings(pelvis_height_prior_m2=bad)
+
+
+def test_the_selection_grids_lowest_ckf_3imu_point_on_the_real_trial(results, example_trial, example_model):
+    # hard_selection.txt's lowest CKF-3IMU point (q 1e4 (m/s^2)^2, pelvis-z 100 m^2), not the default (see
+    # CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2); measured on the bundled walk, smoothed: knee br 1.66 deg (plain 3.82)
+    # against the defaults' 5.81 (13.42)
+    default = evaluate(results["ckf-3imu"].pose, example_trial.reference)["angles"]
+    grid = Estimator(EstimatorSettings(algorithm="ckf-3imu", sigma2_acc=1e4, pelvis_height_prior_m2=100.0)).estimate(
+        example_trial, example_model)
+    lowest = evaluate(grid.pose, example_trial.reference)["angles"]
+
+    def knee(rows, key):
+        return next(r[key] for r in rows if r["side"] == "mean" and r["joint"] == "knee_flexion")
+
+    assert knee(lowest, "rmse_bias_removed_deg") < 0.5 * knee(default, "rmse_bias_removed_deg")
+    assert knee(lowest, "rmse_deg") < 0.5 * knee(default, "rmse_deg")
+    # the accelerations still carry it (no gait prior): with every sensor's free acceleration zeroed
+    # (it reads gravity only) the knee error is much larger (measured 12.47 deg against 1.66)
+    blind = deepcopy(example_trial)
+    for rec in blind.sensors.values():
+        rec.acc = np.einsum("nji,j->ni", quat_wxyz_to_matrix(rec.quat_wxyz), -GRAVITY_WORLD)
+    no_acc = Estimator(EstimatorSettings(algorithm="ckf-3imu", sigma2_acc=1e4, pelvis_height_prior_m2=100.0)).estimate(
+        blind, example_model)
+    blind_rows = evaluate(no_acc.pose, example_trial.reference)["angles"]
+    assert knee(blind_rows, "rmse_bias_removed_deg") > 3.0 * knee(lowest, "rmse_bias_removed_deg")
 
 
 def test_dropouts_and_outliers(example_trial, example_model, results):
