@@ -238,6 +238,7 @@ BASE = 'seeds = [0]\nalgorithms = ["ckf-3imu"]\n[[trials]]\nmovement = "jog"\ndu
     (BASE + "[settings]\npaper = 1\n", "settings.paper", "expected true or false"),
     (BASE + "[settings]\nsigma2_acc = true\n", "settings.sigma2_acc", "finite number"),
     (BASE + "[settings]\nsigma2_acc = inf\n", "settings.sigma2_acc", "finite number"),
+    (BASE + "[settings]\npelvis_height_prior_m2 = 0\n", "settings.pelvis_height_prior_m2", "(0, 1e+08]"),
     (BASE + '[settings]\nsolver = 2\n', "settings.solver", "expected one of 'sckf', 'projection'"),
     (BASE + "[settings]\nsmoothing = true\n", "settings.smoothing", "unknown estimator setting"),
     (BASE + "[settings]\nalgorithm = 'ckf-3imu'\n", "settings.algorithm", "unknown estimator setting"),
