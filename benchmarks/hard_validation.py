@@ -227,6 +227,8 @@ def ladder() -> dict[str, dict]:
     }
 
 
+IMU_SIGMA_M = 0.1
+"""The one sigma_dist of the selection grid at which CKF-3IMU (which ignores the distances) is run and reported."""
 CKF_3IMU_Q_GRID = (300.0, 1000.0, 3000.0, 10000.0, 30000.0)
 """CKF-3IMU's process noise in the selection grid, (m/s²)² (the default was 300 before issue 13's last round)."""
 CKF_3IMU_PELVIS_Z_GRID = (0.1, 1.0, 30.0, 100.0, 300.0, 1e5)
@@ -256,7 +258,7 @@ def selection() -> dict[str, dict]:
             out[f"{mode} q{q:g} scaled"] = {"mode": mode, "sigma2_acc": q, "algorithms": ("ckf-3imu+d",)}
         for q in CKF_3IMU_Q_GRID:  # CKF-3IMU alone: its process noise with its pelvis-height prior
             for r in CKF_3IMU_PELVIS_Z_GRID:
-                out[f"{mode} CKF-3IMU q{q:g} pelvis-z {r:g}"] = {
+                out[_imu_config(mode, q, r)] = {
                     "mode": mode, "sigma2_acc": q, "pelvis_height_prior_m2": r, "algorithms": ("ckf-3imu",)}
         for gyro in (1.5, 3.0):
             out[f"{mode} detector {gyro:g} rad/s"] = {"mode": mode, "step_gyro_max_rad_s": gyro}
@@ -326,10 +328,16 @@ def movement_table(title: str, rows: list[dict]) -> list[str]:
     return lines
 
 
-def _flexion(rows: list[dict]) -> dict[str, float]:
-    """Per source, the mean of knee and hip flexion bias-removed RMSE (the issues' target metric)."""
-    knee, hip = per_source(rows, "knee_flexion_br"), per_source(rows, "hip_flexion_br")
+def _flexion(rows: list[dict], metric: str = "br") -> dict[str, float]:
+    """Per source, the mean of knee and hip flexion RMSE: bias-removed (``"br"``, the issues' target metric) or
+    plain (``"rmse"``)."""
+    knee, hip = per_source(rows, f"knee_flexion_{metric}"), per_source(rows, f"hip_flexion_{metric}")
     return {s: (knee[s] + hip[s]) / 2 for s in knee}
+
+
+def _worse_than_imu(d: dict[str, float], imu: dict[str, float]) -> dict[str, float]:
+    """Per source, CKF-3IMU+D's flexion error minus CKF-3IMU's (issue 10: at most 0.5 deg)."""
+    return {src: d[src] - imu[src] for src in d if src in imu}
 
 
 def targets(rows: list[dict]) -> list[str]:
@@ -366,7 +374,7 @@ def targets(rows: list[dict]) -> list[str]:
                   real["real:treadmill"], ideal)
         imu = _flexion(_select(rows, config=f"{mode} defaults", sigma_dist_m=0.1, condition="realistic",
                                algorithm="ckf-3imu"))
-        diff = {src: flex[src] - imu[src] for src in flex if src in imu}
+        diff = _worse_than_imu(flex, imu)
         if mode == "causal" and diff:
             worst_d = max(diff, key=lambda k: diff[k])
             check(f"causal CKF-3IMU+D minus CKF-3IMU, worst movement ({worst_d})", diff[worst_d], 0.5)
@@ -418,14 +426,17 @@ def report(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _flexion_plain(rows: list[dict]) -> dict[str, float]:
-    """Per source, the mean of knee and hip flexion plain RMSE."""
-    knee, hip = per_source(rows, "knee_flexion_rmse"), per_source(rows, "hip_flexion_rmse")
-    return {s: (knee[s] + hip[s]) / 2 for s in knee}
-
-
-def _suite(per_src: dict[str, float]) -> float:
+def _suite(per_src: dict[str, float], sources: set[str] | None = None) -> float:
+    """Mean over sources of per-source scores; NaN if any source of ``sources`` (when given) is missing or NaN,
+    so a grid cell is never averaged over fewer movements than the others."""
+    if sources is not None and (set(per_src) != sources or not all(np.isfinite(list(per_src.values())))):
+        return float("nan")
     return float(np.mean(list(per_src.values()))) if per_src else float("nan")
+
+
+def _imu_config(mode: str, q: float, r: float) -> str:
+    """Name of a CKF-3IMU (q, pelvis-z) row of the selection grid."""
+    return f"{mode} CKF-3IMU q{q:g} pelvis-z {r:g}"
 
 
 def selection_report(rows: list[dict]) -> str:
@@ -433,17 +444,17 @@ def selection_report(rows: list[dict]) -> str:
              "flexion bias-removed RMSE (deg) per sigma_dist; CKF-3IMU (no distances) bias-removed and plain; "
              "false positives per trial"]
     sigmas = sorted({r["sigma_dist_m"] for r in rows})
-    lines.append(f"{'configuration':36s} " + " ".join(f"{'D ' + format(s, 'g'):>8s}" for s in sigmas)
+    lines.append(f"{'configuration':40s} " + " ".join(f"{'D ' + format(s, 'g'):>8s}" for s in sigmas)
                  + f" {'3IMU':>7s} {'plain':>7s} {'FP':>6s}")
     for name in selection():
         cells = []
         for sg in sigmas:
             d = _select(rows, config=name, sigma_dist_m=sg, algorithm="ckf-3imu+d")
             cells.append(_suite(_flexion(d)) if d else np.nan)
-        i = _select(rows, config=name, sigma_dist_m=0.1, algorithm="ckf-3imu")
+        i = _select(rows, config=name, sigma_dist_m=IMU_SIGMA_M, algorithm="ckf-3imu")
         fp = _select(rows, config=name, algorithm="ckf-3imu+d")
-        lines.append(f"{name:36s} " + " ".join(f"{c:8.2f}" for c in cells)
-                     + f" {_suite(_flexion(i)) if i else np.nan:7.2f} {_suite(_flexion_plain(i)) if i else np.nan:7.2f}"
+        imu_br, imu_plain = (_suite(_flexion(i)), _suite(_flexion(i, "rmse"))) if i else (np.nan, np.nan)
+        lines.append(f"{name:40s} " + " ".join(f"{c:8.2f}" for c in cells) + f" {imu_br:7.2f} {imu_plain:7.2f}"
                      + f" {np.mean([r.get('false_positive_samples', 0) for r in fp]) if fp else np.nan:6.1f}")
     lines += ckf_3imu_choice(rows)
     return "\n".join(lines)
@@ -451,43 +462,50 @@ def selection_report(rows: list[dict]) -> str:
 
 def ckf_3imu_choice(rows: list[dict]) -> list[str]:
     """CKF-3IMU's process noise and pelvis-height prior: the grid point with the lowest mean of four suite means
-    (causal and smoothed, bias-removed and plain knee and hip flexion RMSE)."""
+    (causal and smoothed, bias-removed and plain knee and hip flexion RMSE), each over every suite movement."""
+    from ckf_pin.estimator import CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2, CKF_3IMU_SIGMA2_ACC, PAPER_SIGMA2_ACC
+
+    default = (CKF_3IMU_SIGMA2_ACC, CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2)
+    if default[0] not in CKF_3IMU_Q_GRID or default[1] not in CKF_3IMU_PELVIS_Z_GRID:
+        raise ValueError(f"CKF-3IMU's default {default} is not a point of the selection grid")
+    imu_rows = _select(rows, sigma_dist_m=IMU_SIGMA_M, algorithm="ckf-3imu")
+    sources = {r["source"] for r in imu_rows}
     lines = ["\nCKF-3IMU default (q, pelvis-z): mean of the causal and smoothed suite means of bias-removed and plain "
-             "RMSE (deg); rows q, columns pelvis-z (m^2)",
+             "RMSE (deg); rows q, columns pelvis-z (m^2); NaN where a movement is missing",
              f"{'q':>8s} " + " ".join(f"{r:>8g}" for r in CKF_3IMU_PELVIS_Z_GRID)]
-    best, best_at = np.inf, (np.nan, np.nan)
+    best, best_at = np.inf, default
     for q in CKF_3IMU_Q_GRID:
         cells = []
         for r in CKF_3IMU_PELVIS_Z_GRID:
             scores = []
             for mode in ("causal", "smoothed"):
-                sel = _select(rows, config=f"{mode} CKF-3IMU q{q:g} pelvis-z {r:g}", sigma_dist_m=0.1,
-                              algorithm="ckf-3imu")
-                scores += [_suite(_flexion(sel)), _suite(_flexion_plain(sel))] if sel else [np.nan]
+                sel = _select(imu_rows, config=_imu_config(mode, q, r))
+                scores += [_suite(_flexion(sel), sources), _suite(_flexion(sel, "rmse"), sources)]
             cells.append(float(np.mean(scores)))
             if cells[-1] < best:
                 best, best_at = cells[-1], (q, r)
         lines.append(f"{q:8g} " + " ".join(f"{c:8.2f}" for c in cells))
-    lines.append(f"lowest: q {best_at[0]:g} (m/s^2)^2, pelvis-z {best_at[1]:g} m^2 ({best:.2f} deg)")
-    default_q = f"q{CKF_3IMU_Q_GRID[0]:g} pelvis-z {CKF_3IMU_PELVIS_Z_GRID[0]:g}"
+    if not np.isfinite(best):
+        return lines + ["no grid point covers every movement"]
+    lines.append(f"lowest: q {best_at[0]:g} (m/s^2)^2, pelvis-z {best_at[1]:g} m^2 ({best:.2f} deg); the default: "
+                 f"q {default[0]:g}, pelvis-z {default[1]:g}")
+    points = {"the default": default, "the lowest point": best_at}
     for mode in ("causal", "smoothed"):
-        imu = {name: _flexion(_select(rows, config=f"{mode} CKF-3IMU {name}", sigma_dist_m=0.1, algorithm="ckf-3imu"))
-               for name in (default_q, f"q{best_at[0]:g} pelvis-z {best_at[1]:g}")}
-        d = _flexion(_select(rows, config=f"{mode} q100 scaled", sigma_dist_m=0.1, algorithm="ckf-3imu+d"))
-        for name, per_src in imu.items():
-            diff = {src: d[src] - per_src[src] for src in d if src in per_src}
+        d = _flexion(_select(rows, config=f"{mode} q{PAPER_SIGMA2_ACC:g} scaled", sigma_dist_m=IMU_SIGMA_M,
+                             algorithm="ckf-3imu+d"))
+        for label, (q, r) in points.items():
+            diff = _worse_than_imu(d, _flexion(_select(imu_rows, config=_imu_config(mode, q, r))))
             worse = sorted((src for src in diff if diff[src] > 0.5), key=lambda k: -diff[k])
-            lines.append(f"  {mode} CKF-3IMU+D (defaults, 0.1 m) minus CKF-3IMU at {name}: worst "
-                         f"{max(diff.values()):+.2f} deg; more than 0.5 deg worse on {len(worse)} movements"
-                         + (f" ({', '.join(f'{w} {diff[w]:+.2f}' for w in worse)})" if worse else ""))
-    names = (default_q, f"q{best_at[0]:g} pelvis-z {best_at[1]:g}")
-    lines.append(f"\nCKF-3IMU knee flexion br per movement (deg), {names[0]} (the default) / {names[1]}:")
-    per = {(mode, name): per_source(_select(rows, config=f"{mode} CKF-3IMU {name}", sigma_dist_m=0.1,
-                                            algorithm="ckf-3imu"), "knee_flexion_br")
-           for mode in ("causal", "smoothed") for name in names}
-    for src in sorted(per["causal", names[0]]):
-        lines.append(f"  {src:20s} causal {per['causal', names[0]][src]:6.2f} / {per['causal', names[1]][src]:6.2f}"
-                     f"   smoothed {per['smoothed', names[0]][src]:6.2f} / {per['smoothed', names[1]][src]:6.2f}")
+            lines.append(f"  {mode} CKF-3IMU+D (defaults, 0.1 m) minus CKF-3IMU at {label} (q {q:g}, pelvis-z {r:g}): "
+                         f"worst {max(diff.values(), default=np.nan):+.2f} deg; more than 0.5 deg worse on "
+                         f"{len(worse)} movements" + (f" ({', '.join(f'{w} {diff[w]:+.2f}' for w in worse)})"
+                                                      if worse else ""))
+    lines.append("\nCKF-3IMU knee flexion br per movement (deg), the default / the lowest point:")
+    per = {(mode, label): per_source(_select(imu_rows, config=_imu_config(mode, *point)), "knee_flexion_br")
+           for mode in ("causal", "smoothed") for label, point in points.items()}
+    for src in sorted(sources):
+        c = [per[mode, label].get(src, np.nan) for mode in ("causal", "smoothed") for label in points]
+        lines.append(f"  {src:20s} causal {c[0]:6.2f} / {c[1]:6.2f}   smoothed {c[2]:6.2f} / {c[3]:6.2f}")
     return lines
 
 
@@ -614,9 +632,9 @@ def hinge_check() -> list[str]:
 
 def run_case_for(case: Case, select: bool) -> list[dict]:
     """The configurations a case is run with: the selection grid, or the ladder at 0.1 m and the defaults."""
-    if select:  # CKF-3IMU ignores the distances: its rows are run (and reported) at 0.1 m only
+    if select:  # CKF-3IMU ignores the distances: its rows are run (and reported) at IMU_SIGMA_M only
         configs = selection()
-        if case.sigma_dist_m != 0.1:
+        if case.sigma_dist_m != IMU_SIGMA_M:
             configs = {name: {**kw, "algorithms": tuple(a for a in kw.get("algorithms", ("ckf-3imu+d", "ckf-3imu"))
                                                         if a != "ckf-3imu")} for name, kw in configs.items()}
             configs = {name: kw for name, kw in configs.items() if kw["algorithms"]}

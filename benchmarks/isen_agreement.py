@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ckf_pin.estimator import CKF_3IMU_GRID_LOWEST_POINT
+
 REPO = Path(__file__).resolve().parents[1]
 COLUMN_MAP = REPO / "examples" / "isen" / "isen_columns.toml"
 SENSOR_MAP = "pelvis=BOLTWOODITE,left_shank=MIARGYRITE,right_shank=KARENAI"
@@ -37,9 +39,10 @@ NOT_DEFAULT = {
                                             'mixed on the hard suite (hard_selection.txt, "detector window")'),
     "step_window_s 0.15": ({"step_window_s": 0.15}, "the same"),
     "sigma2_acc 1000 (default 300)": ({"sigma2_acc": 1000.0},
-                                      "the suite prefers 300 at the paper's pelvis-height prior (hard_selection.txt)"),
-    "sigma2_acc 1e4, pelvis_height_prior_m2 100 (defaults 300, 0.1)": (
-        {"sigma2_acc": 1e4, "pelvis_height_prior_m2": 100.0},
+                                      "the suite prefers 300 by bias-removed RMSE at the paper's pelvis-height prior "
+                                      "(hard_selection.txt)"),
+    ", ".join(f"{k} {v:g}" for k, v in CKF_3IMU_GRID_LOWEST_POINT.items()) + " (the grid's lowest point)": (
+        CKF_3IMU_GRID_LOWEST_POINT,
         "the selection grid's lowest CKF-3IMU point; with it CKF-3IMU+D at 0.1 m loses to CKF-3IMU by over 0.5 deg on "
         "several movements (hard_selection.txt)"),
 }

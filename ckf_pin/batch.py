@@ -76,6 +76,9 @@ class BatchSettings:
         Distance noise for the measurement model, m (None: the trial's ``sigma_m``).
     model : str or None
         Subject URDF for trials without a ``[subject] model``.
+    further : tuple of (str, object)
+        Further :class:`~ckf_pin.estimator.EstimatorSettings` fields as sorted ``(name, value)`` pairs
+        (``--settings FILE``; part of every trial's key, so other settings never reuse a result).
     """
 
     algorithm: str = "ckf-3imu+d"
@@ -84,6 +87,7 @@ class BatchSettings:
     paper: bool = False
     sigma_dist_m: float | None = None
     model: str | None = None
+    further: tuple[tuple[str, typing.Any], ...] = ()
 
     def estimator_settings(self, has_reference: bool = True):
         """The validated :class:`~ckf_pin.estimator.EstimatorSettings` (raises InputError on a bad value).
@@ -95,7 +99,7 @@ class BatchSettings:
         return EstimatorSettings(algorithm=typing.cast("Algorithm", self.algorithm),
                                  mode=typing.cast("Mode", self.mode),
                                  init=typing.cast("InitMode", resolve_init(self.init, has_reference)),
-                                 paper=self.paper, sigma_dist_m=self.sigma_dist_m)
+                                 paper=self.paper, sigma_dist_m=self.sigma_dist_m, **dict(self.further))
 
 
 @dataclass(frozen=True)

@@ -459,11 +459,8 @@ def _plan_simulate_output(args: argparse.Namespace, trial) -> dict:
     return plan
 
 
-@command("run")
-def _run_parser(p: argparse.ArgumentParser) -> None:
-    p.description = "Estimate lower-limb kinematics of a trial with CKF-3IMU or CKF-3IMU+D."
-    p.add_argument("trial", metavar="TRIAL_DIR")
-    p.add_argument("--model", metavar="URDF", help="subject model (default: the trial's [subject] model)")
+def _estimator_options(p: argparse.ArgumentParser) -> None:
+    """The estimator options ``run`` and ``batch`` share."""
     p.add_argument("--algorithm", default="ckf-3imu+d", choices=["ckf-3imu", "ckf-3imu+d"],
                    help="ckf-3imu+d (default) needs the trial's distances; ckf-3imu uses the IMUs alone")
     p.add_argument("--init", default="auto", choices=["auto", "reference", "standing"],
@@ -471,6 +468,17 @@ def _run_parser(p: argparse.ArgumentParser) -> None:
                         "auto (default): reference when the trial has one, else standing")
     p.add_argument("--paper-settings", action="store_true", help="the paper's behaviour for every 'ours' choice")
     p.add_argument("--sigma-dist", type=float, metavar="M", help="distance noise for the measurement model (m)")
+    p.add_argument("--settings", metavar="SETTINGS.toml",
+                   help="further estimator settings: a [settings] table with the keys of an experiment file's "
+                        "(docs/file-formats.md), e.g. sigma2_acc = 1e4")
+
+
+@command("run")
+def _run_parser(p: argparse.ArgumentParser) -> None:
+    p.description = "Estimate lower-limb kinematics of a trial with CKF-3IMU or CKF-3IMU+D."
+    p.add_argument("trial", metavar="TRIAL_DIR")
+    p.add_argument("--model", metavar="URDF", help="subject model (default: the trial's [subject] model)")
+    _estimator_options(p)
     p.add_argument("--causal", action="store_true",
                    help="the forward (causal) filter only, as a live stream would give it; default: smoothed")
     p.add_argument("--output", "-o", required=True, metavar="ESTIMATE.csv",
@@ -491,8 +499,13 @@ def _run_run(args: argparse.Namespace) -> int:
     if args.sigma_dist is not None and not (math.isfinite(args.sigma_dist) and args.sigma_dist <= MAX_SIGMA_M):
         raise InputError("command line", "--sigma-dist", f"expected a finite distance noise of at most "
                          f"{MAX_SIGMA_M:g} m, got {args.sigma_dist!r}")
-    inputs = trial_files(args.trial) + [p for p in (args.model, args.mounts) if p]
+    inputs = trial_files(args.trial) + [p for p in (args.model, args.mounts, args.settings) if p]
     _output_file(args.output, inputs, args.force)
+    further = {}
+    if args.settings:
+        from .settings_file import read_settings_file
+
+        further = read_settings_file(args.settings)
     mounts = None
     if args.mounts:
         from .sensor_calibration import read_mounts
@@ -505,7 +518,8 @@ def _run_run(args: argparse.Namespace) -> int:
     files = read_trial_files(args.trial)
     init = resolve_init(args.init, files.reference_file is not None)
     settings = EstimatorSettings(algorithm=args.algorithm, init=init, paper=args.paper_settings,  # type: ignore[arg-type]
-                                 sigma_dist_m=args.sigma_dist, mode="causal" if args.causal else "smoothed")
+                                 sigma_dist_m=args.sigma_dist, mode="causal" if args.causal else "smoothed",
+                                 **further)
     if args.causal:  # chunk by chunk: memory does not grow with the trial's length
         from .chunked import run_causal_chunked
 
@@ -1142,13 +1156,7 @@ def _batch_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("study", metavar="STUDY_DIR")
     p.add_argument("--output", "-o", required=True, metavar="RESULTS_DIR")
     p.add_argument("--model", metavar="URDF", help="subject model for trials without a [subject] model")
-    p.add_argument("--algorithm", default="ckf-3imu+d", choices=["ckf-3imu", "ckf-3imu+d"],
-                   help="ckf-3imu+d (default) needs the trial's distances; ckf-3imu uses the IMUs alone")
-    p.add_argument("--init", default="auto", choices=["auto", "reference", "standing"],
-                   help="initial pose: from the trial's reference, or from quiet standing at its start (IMUs only); "
-                        "auto (default): reference when the trial has one, else standing")
-    p.add_argument("--paper-settings", action="store_true", help="the paper's behaviour for every 'ours' choice")
-    p.add_argument("--sigma-dist", type=float, metavar="M", help="distance noise for the measurement model")
+    _estimator_options(p)
     p.add_argument("--causal", action="store_true",
                    help="the forward (causal) filter only; default: smoothed")
     p.add_argument("--jobs", "-j", type=int, default=-1, help="local worker processes (-1: all cores)")
@@ -1195,9 +1203,14 @@ def _run_build_kernels(args: argparse.Namespace) -> int:
 def _run_batch(args: argparse.Namespace) -> int:
     from .batch import BatchSettings, run_batch
 
+    further = {}
+    if args.settings:
+        from .settings_file import read_settings_file
+
+        further = read_settings_file(args.settings)
     settings = BatchSettings(algorithm=args.algorithm, mode="causal" if args.causal else "smoothed",
                              init=args.init, paper=args.paper_settings, sigma_dist_m=args.sigma_dist,
-                             model=args.model)
+                             model=args.model, further=tuple(sorted(further.items())))
     stats = run_batch(args.study, args.output, settings, n_jobs=args.jobs, scheduler=args.scheduler,
                       progress=not args.no_progress)
     print(f"{stats['total']} trials: {stats['skipped']} already done, {stats['ran']} run ({stats['failed']} "

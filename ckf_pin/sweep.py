@@ -43,6 +43,7 @@ from pathlib import Path
 from . import __version__
 from .errors import CkfPinError, InputError
 from .safeio import write_text_atomic
+from .settings_file import settings_table
 from .tomlfile import as_integer, as_list, as_number, as_string, read_toml, refuse_repeats, refuse_unknown_keys
 
 if typing.TYPE_CHECKING:
@@ -172,7 +173,7 @@ def read_experiment(path: str | Path) -> Experiment:
     modes = [as_string(src, f"modes[{i}]", m, MODES)
              for i, m in enumerate(as_list(src, "modes", meta.get("modes", ["smoothed"])))]
     refuse_repeats(src, "modes", modes)
-    settings = _read_settings(src, meta.get("settings", {}))
+    settings = settings_table(src, meta.get("settings", {}), refused=("algorithm", "sigma_dist_m", "mode"))
     raw_trials = meta.get("trials", [])
     if not isinstance(raw_trials, list) or not raw_trials:
         raise InputError(src, "trials", "no trials given; expected one or more [[trials]] tables")
@@ -182,25 +183,6 @@ def read_experiment(path: str | Path) -> Experiment:
     imu_noise = as_string(src, "imu_noise", meta.get("imu_noise", "bmi160"), NOISE_MODELS)
     return Experiment(name, trials, algorithms, sigmas, seeds, settings, imu_noise, path.parent,
                       source=str(path.resolve()), modes=modes)
-
-
-def _read_settings(source: str, table: object) -> dict:
-    """The ``[settings]`` table, each value checked against the type of its EstimatorSettings field."""
-    from .estimator import EstimatorSettings
-
-    if not isinstance(table, dict):
-        raise InputError(source, "settings", f"expected a table [settings], got {table!r}")
-    hints = typing.get_type_hints(EstimatorSettings)
-    allowed = set(hints) - {"algorithm", "sigma_dist_m", "mode"}
-    bad = sorted(set(table) - allowed)
-    if bad:
-        raise InputError(source, f"settings.{bad[0]}",
-                         f"unknown estimator setting; expected some of {sorted(allowed)}")
-    try:  # the settings validate themselves (types, choices, ranges)
-        checked = EstimatorSettings(**table)
-    except InputError as exc:
-        raise InputError(source, f"settings.{exc.field}", exc.problem) from None
-    return {name: getattr(checked, name) for name in table}
 
 
 def _read_trial_spec(path: Path, i: int, t: object) -> TrialSpec:

@@ -14,7 +14,7 @@ from ckf_pin.urdf import template_path
 from ckf_pin import InputError
 from ckf_pin.cli import main
 from ckf_pin.conventions import GRAVITY_WORLD, quat_wxyz_to_matrix
-from ckf_pin.estimator import Estimator, EstimatorSettings
+from ckf_pin.estimator import CKF_3IMU_GRID_LOWEST_POINT, Estimator, EstimatorSettings
 from ckf_pin.evaluation import evaluate
 from ckf_pin.simulate import SimulationSettings, simulate_trial
 
@@ -60,21 +60,25 @@ def test_distances_help_on_the_real_trial(results, example_trial):
     assert with_d["knee_flexion"] < 8.0 and with_d["hip_flexion"] < 8.0
 
 
-def test_pelvis_height_prior_is_a_setting():
+def test_pelvis_height_prior_is_a_setting(example_trial, example_model, results):
     assert EstimatorSettings(algorithm="ckf-3imu").filter_settings().r_pelvis_z == 0.1  # the paper's (spec 4)
     assert EstimatorSettings(algorithm="ckf-3imu", paper=True).filter_settings().r_pelvis_z == 0.1
     assert EstimatorSettings(algorithm="ckf-3imu", pelvis_height_prior_m2=100.0).filter_settings().r_pelvis_z == 100.0
+    assert EstimatorSettings(paper=True, pelvis_height_prior_m2=100.0).filter_settings().r_pelvis_z == 100.0
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(InputError, match="pelvis_height_prior_m2"):
             EstimatorSettings(pelvis_height_prior_m2=bad)
+    # CKF-3IMU only: CKF-3IMU+D has no pelvis-height row
+    other = Estimator(EstimatorSettings(pelvis_height_prior_m2=100.0)).estimate(example_trial, example_model)
+    np.testing.assert_array_equal(other.state, results["ckf-3imu+d"].state)
 
 
 def test_the_selection_grids_lowest_ckf_3imu_point_on_the_real_trial(results, example_trial, example_model):
-    # hard_selection.txt's lowest CKF-3IMU point (q 1e4 (m/s^2)^2, pelvis-z 100 m^2), not the default (see
+    # hard_selection.txt's lowest CKF-3IMU point (CKF_3IMU_GRID_LOWEST_POINT), not the default (see
     # CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2); measured on the bundled walk, smoothed: knee br 1.66 deg (plain 3.82)
     # against the defaults' 5.81 (13.42)
     default = evaluate(results["ckf-3imu"].pose, example_trial.reference)["angles"]
-    grid = Estimator(EstimatorSettings(algorithm="ckf-3imu", sigma2_acc=1e4, pelvis_height_prior_m2=100.0)).estimate(
+    grid = Estimator(EstimatorSettings(algorithm="ckf-3imu", **CKF_3IMU_GRID_LOWEST_POINT)).estimate(
         example_trial, example_model)
     lowest = evaluate(grid.pose, example_trial.reference)["angles"]
 
@@ -88,7 +92,7 @@ def test_the_selection_grids_lowest_ckf_3imu_point_on_the_real_trial(results, ex
     blind = deepcopy(example_trial)
     for rec in blind.sensors.values():
         rec.acc = np.einsum("nji,j->ni", quat_wxyz_to_matrix(rec.quat_wxyz), -GRAVITY_WORLD)
-    no_acc = Estimator(EstimatorSettings(algorithm="ckf-3imu", sigma2_acc=1e4, pelvis_height_prior_m2=100.0)).estimate(
+    no_acc = Estimator(EstimatorSettings(algorithm="ckf-3imu", **CKF_3IMU_GRID_LOWEST_POINT)).estimate(
         blind, example_model)
     blind_rows = evaluate(no_acc.pose, example_trial.reference)["angles"]
     assert knee(blind_rows, "rmse_bias_removed_deg") > 3.0 * knee(lowest, "rmse_bias_removed_deg")
