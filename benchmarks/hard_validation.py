@@ -235,6 +235,15 @@ CKF_3IMU_PELVIS_Z_GRID = (0.1, 1.0, 30.0, 100.0, 300.0, 1e5)
 """Noise of CKF-3IMU's "pelvis Z = initial height" row in the grid, m² (the paper's 0.1; 1e5: almost off)."""
 
 
+def grid_point() -> dict[str, dict]:
+    """CKF-3IMU at the selection grid's lowest point (not the default), run beside the defaults so that the
+    kept-aside part reports it too."""
+    from ckf_pin.estimator import CKF_3IMU_GRID_LOWEST_POINT
+
+    return {f"{mode} CKF-3IMU grid point": {"mode": mode, **CKF_3IMU_GRID_LOWEST_POINT, "algorithms": ("ckf-3imu",)}
+            for mode in ("causal", "smoothed")}
+
+
 def selection() -> dict[str, dict]:
     """Candidate settings the defaults are chosen from (suite trials only, never the kept-aside ones).
 
@@ -413,6 +422,14 @@ def report(rows: list[dict]) -> str:
         lines += movement_table(f"{mode.upper()} CKF-3IMU (no distances), realistic sensors:",
                                 _select(suite, config=cfg, sigma_dist_m=0.1, condition="realistic",
                                         algorithm="ckf-3imu"))
+        lines += movement_table(f"{mode.upper()} KEPT ASIDE, CKF-3IMU (no distances), realistic sensors:",
+                                _select(aside, config=cfg, sigma_dist_m=0.1, condition="realistic",
+                                        algorithm="ckf-3imu"))
+        for part, part_rows in (("suite", suite), ("KEPT ASIDE", aside)):
+            lines += movement_table(f"{mode.upper()} {part}, CKF-3IMU at the selection grid's lowest point (not the "
+                                    "default: see hard_selection.txt), realistic sensors:",
+                                    _select(part_rows, config=f"{mode} CKF-3IMU grid point", sigma_dist_m=0.1,
+                                            condition="realistic", algorithm="ckf-3imu"))
         lines += movement_table(f"{mode.upper()} ideal sensors, sigma_dist 0, CKF-3IMU+D:",
                                 _select(suite, config=cfg, condition="ideal", algorithm="ckf-3imu+d"))
         lines += movement_table(f"{mode.upper()} KEPT ASIDE (movements {KEPT_ASIDE}, seed {KEPT_ASIDE_SEED}; never "
@@ -640,7 +657,7 @@ def run_case_for(case: Case, select: bool) -> list[dict]:
             configs = {name: kw for name, kw in configs.items() if kw["algorithms"]}
         return run_case(case, configs)
     if case.condition == "realistic" and case.sigma_dist_m == 0.1:
-        return run_case(case, ladder())
+        return run_case(case, {**ladder(), **grid_point()})
     return run_case(case, {"causal defaults": {"mode": "causal"}, "smoothed defaults": {}})
 
 
