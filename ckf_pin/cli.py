@@ -1205,8 +1205,16 @@ def _run_batch(args: argparse.Namespace) -> int:
 
     further = {}
     if args.settings:
+        from pathlib import Path
+
+        from .batch import SUMMARY_FILE, TRIALS_DIR
+        from .errors import InputError
         from .settings_file import read_settings_file
 
+        out, settings_path = Path(args.output).resolve(), Path(args.settings).resolve()
+        if settings_path == out / SUMMARY_FILE or (out / TRIALS_DIR) in settings_path.parents:
+            raise InputError(args.settings, "--settings", f"is a file that batch writes in {args.output}; expected "
+                             "a settings file outside its summary and trials/")
         further = read_settings_file(args.settings)
     settings = BatchSettings(algorithm=args.algorithm, mode="causal" if args.causal else "smoothed",
                              init=args.init, paper=args.paper_settings, sigma_dist_m=args.sigma_dist,

@@ -99,3 +99,17 @@ def test_batch_applies_the_settings_file_and_keys_on_it(trial_dir, tmp_path, cap
     assert main([*args, "--settings", str(settings)]) == 0
     assert "1 trials: 0 already done, 1 run (0 failed)" in capsys.readouterr().out  # other settings: run again
     assert np.max(np.abs(_knee(results / "trials" / "walk" / "estimate.csv") - default)) > 0.01
+
+
+def test_batch_refuses_a_settings_file_it_would_write_over(trial_dir, tmp_path, capsys):
+    results = tmp_path / "r"
+    for inside in (results / "summary.csv", results / "trials" / "walk" / "s.toml"):
+        inside.parent.mkdir(parents=True, exist_ok=True)
+        inside.write_text(GRID_POINT)
+        assert main(["batch", str(trial_dir), "-o", str(results), "--settings", str(inside), "--no-progress"]) == 2
+        assert f"{inside}: --settings: is a file that batch writes" in capsys.readouterr().err
+        assert inside.read_text() == GRID_POINT
+    kept = results / "settings.toml"  # beside the results: read, never written
+    kept.write_text(GRID_POINT)
+    assert main(["batch", str(trial_dir), "-o", str(results), "-j", "1", "--settings", str(kept), "--no-progress"]) == 0
+    assert kept.read_text() == GRID_POINT
