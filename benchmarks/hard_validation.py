@@ -187,7 +187,7 @@ def run_case(case: Case, configs: dict[str, dict]) -> list[dict]:
     trial, model = make_trial(case)
     rows = []
     for name, kwargs in configs.items():
-        for algorithm in kwargs.get("algorithms", ("ckf-3imu+d", "ckf-3imu")):
+        for algorithm in kwargs.get("algorithms", BOTH_ALGORITHMS):
             settings = {k: v for k, v in kwargs.items() if k not in ("algorithms", "smooth")}
             t0 = time.perf_counter()
             try:
@@ -227,6 +227,8 @@ def ladder() -> dict[str, dict]:
     }
 
 
+BOTH_ALGORITHMS = ("ckf-3imu+d", "ckf-3imu")
+"""What a configuration runs unless it names its ``algorithms``."""
 IMU_SIGMA_M = 0.1
 """The one sigma_dist of the selection grid at which CKF-3IMU (which ignores the distances) is run and reported."""
 CKF_3IMU_Q_GRID = (300.0, 1000.0, 3000.0, 10000.0, 30000.0)
@@ -262,7 +264,7 @@ def selection() -> dict[str, dict]:
             for noise in ("scaled", "anisotropic"):
                 out[f"{mode} q{q:g} {noise}"] = {"mode": mode, "sigma2_acc": q, "distance_noise": noise,
                                                  "algorithms": ("ckf-3imu+d",) if noise != "scaled" else
-                                                 ("ckf-3imu+d", "ckf-3imu")}
+                                                 BOTH_ALGORITHMS}
         for q in (1000.0, 10000.0):  # CKF-3IMU+D at CKF-3IMU's higher process noises
             out[f"{mode} q{q:g} scaled"] = {"mode": mode, "sigma2_acc": q, "algorithms": ("ckf-3imu+d",)}
         for q in CKF_3IMU_Q_GRID:  # CKF-3IMU alone: its process noise with its pelvis-height prior
@@ -652,7 +654,7 @@ def run_case_for(case: Case, select: bool) -> list[dict]:
     if select:  # CKF-3IMU ignores the distances: its rows are run (and reported) at IMU_SIGMA_M only
         configs = selection()
         if case.sigma_dist_m != IMU_SIGMA_M:
-            configs = {name: {**kw, "algorithms": tuple(a for a in kw.get("algorithms", ("ckf-3imu+d", "ckf-3imu"))
+            configs = {name: {**kw, "algorithms": tuple(a for a in kw.get("algorithms", BOTH_ALGORITHMS)
                                                         if a != "ckf-3imu")} for name, kw in configs.items()}
             configs = {name: kw for name, kw in configs.items() if kw["algorithms"]}
         return run_case(case, configs)

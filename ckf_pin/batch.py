@@ -102,6 +102,15 @@ class BatchSettings:
                                  paper=self.paper, sigma_dist_m=self.sigma_dist_m, **dict(self.further))
 
 
+def refuse_written_input(output: str | Path, path: str | Path, option: str) -> None:
+    """Refuse an input file (``option``, e.g. ``--settings``) that a batch into ``output`` would write over:
+    its summary or a file under its trials directory."""
+    out, target = Path(output).resolve(), Path(path).resolve()
+    if target == out / SUMMARY_FILE or (out / TRIALS_DIR) in target.parents:
+        raise InputError(str(path), option, f"is a file that batch writes in {output}; expected a file outside "
+                         f"its {SUMMARY_FILE} and {TRIALS_DIR}/")
+
+
 @dataclass(frozen=True)
 class BatchTrial:
     """One trial of a study: its name (path relative to the study, POSIX), directory and key."""

@@ -473,6 +473,15 @@ def _estimator_options(p: argparse.ArgumentParser) -> None:
                         "(docs/file-formats.md), e.g. sigma2_acc = 1e4")
 
 
+def _settings_file(args: argparse.Namespace) -> dict:
+    """The validated fields of ``--settings FILE`` (none without it)."""
+    if not args.settings:
+        return {}
+    from .settings_file import read_settings_file
+
+    return read_settings_file(args.settings)
+
+
 @command("run")
 def _run_parser(p: argparse.ArgumentParser) -> None:
     p.description = "Estimate lower-limb kinematics of a trial with CKF-3IMU or CKF-3IMU+D."
@@ -501,11 +510,7 @@ def _run_run(args: argparse.Namespace) -> int:
                          f"{MAX_SIGMA_M:g} m, got {args.sigma_dist!r}")
     inputs = trial_files(args.trial) + [p for p in (args.model, args.mounts, args.settings) if p]
     _output_file(args.output, inputs, args.force)
-    further = {}
-    if args.settings:
-        from .settings_file import read_settings_file
-
-        further = read_settings_file(args.settings)
+    further = _settings_file(args)
     mounts = None
     if args.mounts:
         from .sensor_calibration import read_mounts
@@ -1203,19 +1208,11 @@ def _run_build_kernels(args: argparse.Namespace) -> int:
 def _run_batch(args: argparse.Namespace) -> int:
     from .batch import BatchSettings, run_batch
 
-    further = {}
     if args.settings:
-        from pathlib import Path
+        from .batch import refuse_written_input
 
-        from .batch import SUMMARY_FILE, TRIALS_DIR
-        from .errors import InputError
-        from .settings_file import read_settings_file
-
-        out, settings_path = Path(args.output).resolve(), Path(args.settings).resolve()
-        if settings_path == out / SUMMARY_FILE or (out / TRIALS_DIR) in settings_path.parents:
-            raise InputError(args.settings, "--settings", f"is a file that batch writes in {args.output}; expected "
-                             "a settings file outside its summary and trials/")
-        further = read_settings_file(args.settings)
+        refuse_written_input(args.output, args.settings, "--settings")
+    further = _settings_file(args)
     settings = BatchSettings(algorithm=args.algorithm, mode="causal" if args.causal else "smoothed",
                              init=args.init, paper=args.paper_settings, sigma_dist_m=args.sigma_dist,
                              model=args.model, further=tuple(sorted(further.items())))
