@@ -45,7 +45,7 @@ MOVING_SPEED_M_S = 0.3
 
 SUITE = {  # movement -> duration (s)
     "walk": 30.0, "5-minute-walk": 60.0, "figure-of-eight": 40.0, "zig-zag": 40.0, "tug": 30.0, "jog": 20.0,
-    "speedskater": 20.0, "jumping-jacks": 20.0, "high-knee-jog": 20.0,
+    "speedskater": 20.0, "jumping-jacks": 20.0, "high-knee-jog": 20.0, "run-in-place": 20.0, "hop-in-place": 20.0,
 }
 EVERYDAY = {"walk-and-stand": 60.0, "turn-180": 30.0, "turn-360": 30.0, "side-steps": 30.0, "backward-steps": 30.0,
             "stop-and-go": 40.0, "shuffle": 30.0, "sit-to-stand": 30.0}

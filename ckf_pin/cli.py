@@ -253,9 +253,10 @@ def _run_import(args: argparse.Namespace) -> int:
 def _synth_parser(p: argparse.ArgumentParser) -> None:
     from .movements import MOVEMENTS
 
-    p.description = ("Write a synthetic reference motion (C² smooth) of a movement of the paper's Table I or of "
-                     "everyday life through the subject model (reference.csv with ground-truth stationary-foot "
-                     "flags, trial.toml, a copy of the model). Movements: " + ", ".join(MOVEMENTS) + ".")
+    p.description = ("Write a synthetic reference motion (C² smooth; hop-in-place's landings are smoothed impacts) "
+                     "of a movement of the paper's Table I, of everyday life or of exercise through the subject "
+                     "model (reference.csv with ground-truth stationary-foot flags, trial.toml, a copy of the "
+                     "model). Movements: " + ", ".join(MOVEMENTS) + ".")
     p.add_argument("movement", metavar="MOVEMENT", choices=list(MOVEMENTS))
     p.add_argument("--model", required=True, metavar="URDF")
     p.add_argument("--duration", type=_positive, metavar="S",

@@ -89,13 +89,13 @@ PAPER_PELVIS_HEIGHT_PRIOR_M2 = 0.1
 """m²: the paper's noise of CKF-3IMU's "pelvis Z = initial height" row (spec 4)."""
 CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2 = PAPER_PELVIS_HEIGHT_PRIOR_M2
 """m²: our default for that row, the paper's. The selection grid's joint (q, pelvis-z) table
-(hard_selection.txt) is lowest at :data:`CKF_3IMU_GRID_LOWEST_POINT` (CKF-3IMU suite means: causal 13.45 -> 9.34
-deg, smoothed 9.14 -> 6.60 deg bias-removed), but with it causal CKF-3IMU+D at 0.1 m would be more than 0.5 deg
+(hard_selection.txt) is lowest at :data:`CKF_3IMU_GRID_LOWEST_POINT` (CKF-3IMU suite means: causal 13.48 -> 9.77
+deg, smoothed 9.40 -> 6.96 deg bias-removed), but with it causal CKF-3IMU+D at 0.1 m would be more than 0.5 deg
 worse than CKF-3IMU on 7 movements (issue 10's target), so both stay the paper's until CKF-3IMU+D gains as much."""
 CKF_3IMU_GRID_LOWEST_POINT = {"sigma2_acc": 1e4, "pelvis_height_prior_m2": 100.0}
 """The selection grid's lowest CKF-3IMU point (hard_selection.txt), not the default (see
 :data:`CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2`): ``EstimatorSettings(algorithm="ckf-3imu", **CKF_3IMU_GRID_LOWEST_POINT)``.
-A narrow dip of a 3-seed grid along the prior's axis (at q 1e4: 10.27 / 9.67 / 11.23 deg at 30 / 100 / 300 m²)."""
+A narrow dip of a 3-seed grid along the prior's axis (at q 1e4: 10.91 / 10.39 / 11.78 deg at 30 / 100 / 300 m²)."""
 SMOOTHED_DISTANCE_LOWPASS_HZ = 6.0
 """Hz: zero-phase low-pass of the distances before a smoothed run."""
 """Our defaults where the paper has none, chosen on the hard validation suite's trials (not its kept-aside ones):

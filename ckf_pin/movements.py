@@ -39,6 +39,19 @@ Sources for the numbers drawn (ranges of healthy adults):
 * Screw-home (tibial external rotation near full extension, about 5 deg) and
   tibial internal rotation with flexion: Freeman & Pinskerova (2005), "The
   movement of the normal tibio-femoral joint", J Biomech 38(2):197-208.
+
+Forefoot running and hopping on the spot (``run-in-place``, ``hop-in-place``) are
+not C² in one respect: their contacts are on the forefoot, so the ankle lands
+2-5 cm above its flat-foot height, drops as the heel lowers and rises again for
+push-off (never still: no stationary flags), and the body bounces as a
+spring-mass runner or hopper (a half-sine compression in contact, a ballistic
+flight: the pelvis falls at g; the acceleration steps at touch-down are smoothed
+over 10 ms, and a hop's ankles, ballistic too, land with a velocity step smoothed
+the same way, like the impacts a shank sensor records). Their ranges are our assumptions, not
+taken from a source: 2.6-3.2 steps/s for running, 2.0-2.8 hops/s with 25-40 %
+of each hop in flight, knee flexion at most about 50-65 deg in hops. They were
+added because a real recording (the iSen export of ``benchmarks/isen_agreement.py``)
+ends with hops; that recording set none of their numbers.
 """
 
 from __future__ import annotations
@@ -51,7 +64,7 @@ from scipy.interpolate import CubicSpline
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 from scipy.spatial.transform import Rotation
 
-from .conventions import _KNEE_SIGNS, POINTS, SEGMENTS, SIDES, normalize, rot_x, rot_y, rot_z
+from .conventions import _KNEE_SIGNS, POINTS, SEGMENTS, SIDES, STANDARD_GRAVITY, normalize, rot_x, rot_y, rot_z
 from .model import SubjectModel
 from .trial import Reference, Trial
 
@@ -61,6 +74,8 @@ MAX_REACH_FRACTION = 0.999
 """Hip-ankle distance is kept below this fraction of the straight leg (knee slightly flexed)."""
 REACH_MARGIN_M = 0.001
 """The pelvis is lowered so that each hip stays this far below the height a leg could reach."""
+HOP_SMOOTHING_S = 0.01
+"""Gaussian standard deviation that smooths the landings and take-offs of hops (pelvis and ankles), s."""
 DROP_SMOOTHING_S = 0.06
 """Gaussian standard deviation of the smooth pelvis drop where a leg would over-extend, s."""
 
@@ -75,6 +90,10 @@ class Contact:
     position: np.ndarray
     heading: float | None = None
     """Direction the knee points during this contact (rad); None: the pelvis heading."""
+    heel_drop_m: float = 0.0
+    """0 (default): a flat foot, the ankle still at ``position``. Else a forefoot contact: the ankle lands
+    this much above ``position``, drops onto it at mid-contact as the heel lowers and rises again
+    for push-off (``1 - sin(pi tau)**3``, C²), so the ankle is never still."""
 
 
 @dataclass
@@ -86,7 +105,8 @@ class Swing:
     left_m: float = 0.0
     power: int = 3
     """Bump profile sin(pi tau)**power (>= 3 for a C² ankle): 4 keeps a walking ankle near the floor at heel
-    rise and strike."""
+    rise and strike; 0: the parabola 4 tau (1 - tau) of a ballistic flight (lift_m = g T²/8 for a flight of
+    T s), which leaves and lands with a speed, so the plan smooths its ankles (``Plan.ankle_smoothing_s``)."""
 
 
 @dataclass
@@ -101,6 +121,8 @@ class Plan:
     contacts: list[Contact]
     swings: dict[int, Swing] = field(default_factory=dict)  # keyed by index of the contact a swing ends at
     default_swing: Swing = field(default_factory=Swing)
+    ankle_smoothing_s: float = 0.0
+    """Gaussian standard deviation (s) the ankle paths are smoothed with (the impacts of ballistic swings)."""
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -222,26 +244,39 @@ def ankle_trajectories(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
     index = {id(c): i for i, c in enumerate(plan.contacts)}
     for side in (0, 1):
         cs = sorted((c for c in plan.contacts if c.side == side), key=lambda c: c.t_on)
-        ankles[:, side] = cs[0].position
+        ankles[:, side] = _touch_down(cs[0])
         for k, c in enumerate(cs):
             a, b = np.searchsorted(t, c.t_on, "left"), np.searchsorted(t, c.t_off, "right")
             ankles[a:b, side] = c.position
-            flags[a:b, side] = True
+            if c.heel_drop_m > 0 and np.isfinite(c.t_off):
+                tau = (t[a:b] - c.t_on) / (c.t_off - c.t_on)
+                ankles[a:b, side, 2] += c.heel_drop_m * (1.0 - np.sin(np.pi * tau) ** 3)
+            else:
+                flags[a:b, side] = True
             if k + 1 < len(cs):
                 nxt = cs[k + 1]
                 sw = plan.swings.get(index[id(nxt)], plan.default_swing)
                 a, b = np.searchsorted(t, c.t_off, "right"), np.searchsorted(t, nxt.t_on, "left")
                 tau = (t[a:b] - c.t_off) / (nxt.t_on - c.t_off)
-                pos = c.position + (nxt.position - c.position) * min_jerk(tau)[:, None]
-                bump = np.sin(np.pi * tau) ** sw.power
+                start, end = _touch_down(c), _touch_down(nxt)
+                pos = start + (end - start) * min_jerk(tau)[:, None]
+                bump = np.sin(np.pi * tau) ** sw.power if sw.power > 0 else 4 * tau * (1 - tau)
                 heading = plan.heading[a:b]
                 fwd = np.stack([np.cos(heading), np.sin(heading), np.zeros_like(heading)], axis=1)
                 left = np.stack([-np.sin(heading), np.cos(heading), np.zeros_like(heading)], axis=1)
                 ankles[a:b, side] = pos + bump[:, None] * (sw.lift_m * np.array([0, 0, 1.0]) + sw.forward_m * fwd
                                                            + sw.left_m * left)
             else:
-                ankles[np.searchsorted(t, c.t_off, "right"):, side] = c.position
+                ankles[np.searchsorted(t, c.t_off, "right"):, side] = _touch_down(c)
+    if plan.ankle_smoothing_s > 0:  # still feet stay exactly still
+        smooth = gaussian_filter1d(ankles, plan.ankle_smoothing_s / float(t[1] - t[0]), axis=0, mode="nearest")
+        ankles = np.where(flags[:, :, None], ankles, smooth)
     return ankles, flags
+
+
+def _touch_down(contact: Contact) -> np.ndarray:
+    """Where the ankle is when the foot lands on (and leaves) a contact, m."""
+    return contact.position + np.array([0.0, 0.0, contact.heel_drop_m])
 
 
 def leg_headings(plan: Plan) -> np.ndarray:
@@ -523,7 +558,7 @@ def _curvy(rng, length, straight=(2.0, 8.0), radius=(1.0, 4.0), angle=(0.3, 2.0)
 
 
 def _on_the_spot(duration, fs, rng, kind: str) -> Plan:
-    """Jumping jacks, speedskater and high-knee jog: contact schedules on the spot."""
+    """Jumping jacks, speedskater, high-knee jog, forefoot running and hopping: contact schedules on the spot."""
     t = np.arange(0.0, duration, 1.0 / fs)
     n = len(t)
     contacts: list[Contact] = []
@@ -535,8 +570,9 @@ def _on_the_spot(duration, fs, rng, kind: str) -> Plan:
     heading = np.zeros(n)
     half_w = rng.uniform(0.08, 0.11)
 
-    def add(side, t_on, t_off, xy):
-        contacts.append(Contact(side, t_on, t_off, np.array([xy[0], xy[1], ANKLE_HEIGHT_M])))
+    def add(side, t_on, t_off, xy, heel_drop_m=0.0, above_floor_m=0.0):
+        contacts.append(Contact(side, t_on, t_off, np.array([xy[0], xy[1], ANKLE_HEIGHT_M + above_floor_m]),
+                                heel_drop_m=heel_drop_m))
         return len(contacts) - 1
 
     start = 1.0
@@ -556,6 +592,8 @@ def _on_the_spot(duration, fs, rng, kind: str) -> Plan:
             out = not out
         phase = 2 * np.pi * (t - start) / (period / 2)
         active = min_jerk((t - start) / 0.5) * (1 - min_jerk((t - tt) / 0.5))
+        # not a spring-mass bounce (unlike the hops and the high-knee jog): the pelvis's phase to the
+        # contacts depends on the draws, so in flight it may read up to 2 g
         z = 0.05 * np.cos(phase - np.pi * (1 + stance / (period / 2))) * active
     elif kind == "speedskater":
         period = 1.0 / rng.uniform(0.55, 0.8)  # left + right bound
@@ -593,9 +631,49 @@ def _on_the_spot(duration, fs, rng, kind: str) -> Plan:
             swings[k] = Swing(lift_m=knee_lift, forward_m=0.12)
             tt += 1.0 / freq
             side = 1 - side
-        phase = 2 * np.pi * (t - start - 0.3) * freq
-        active = min_jerk((t - start) / 0.5) * (1 - min_jerk((t - tt) / 0.5))
-        z = 0.03 * np.cos(phase - np.pi * stance * freq) * active
+        # a spring-mass bounce: lowest at mid-stance, ballistic in flight (before: a cosine highest at
+        # mid-stance, so the pelvis read 2 g in flight and free fall in stance)
+        z = _bouncing(t, start + 0.3, tt, 1.0 / freq, stance, -0.03, fs)
+    elif kind == "run_in_place":
+        # forefoot running on the spot: the heel never bears weight, so the ankle drops and rises in
+        # every contact and is never still (a flat-foot detector finds no stance); the body bounces as
+        # a spring-mass runner, lowest at mid-stance and ballistic in flight
+        freq = rng.uniform(2.6, 3.2)  # steps/s
+        stance = 1.0 / freq * rng.uniform(0.40, 0.55)
+        lift, back = rng.uniform(0.10, 0.22), rng.uniform(0.05, 0.15)
+        tt, side = start + 0.3, 0
+        first = tt
+        while tt < duration - 1.0:
+            y = half_w if side == 0 else -half_w
+            k = add(side, tt, tt + stance, (0.0, y), heel_drop_m=rng.uniform(0.02, 0.05),
+                    above_floor_m=rng.uniform(0.0, 0.02))
+            swings[k] = Swing(lift_m=lift, forward_m=-back)
+            tt += 1.0 / freq
+            side = 1 - side
+        # the stance knee flexes as in running (a lowered pelvis), never near full extension
+        z = _bouncing(t, first, tt, 1.0 / freq, stance, -0.03, fs)
+    elif kind == "hop_in_place":
+        # two-footed forefoot hops on the spot (rope skipping): both feet land together, the heels never
+        # bear weight, the knees flex at every landing, and the body is ballistic in flight (specific
+        # force ~0, then 1.5-2 g in contact, as a spring-mass hopper)
+        period = 1.0 / rng.uniform(2.0, 2.8)  # hops/s
+        flight = period * rng.uniform(0.25, 0.4)
+        stance = period - flight
+        crouch, heel_mean = rng.uniform(0.0, 0.03), 0.03
+        tt = start + 0.3
+        hops: list[float] = []
+        while tt + period < duration - 1.0:
+            heel = heel_mean + rng.uniform(-0.01, 0.01)
+            for side, sign in ((0, 1.0), (1, -1.0)):
+                k = add(side, tt, tt + stance, (0.0, sign * half_w), heel_drop_m=heel,
+                        above_floor_m=rng.uniform(0.0, 0.015))
+                # the first hop leaves a flat standing stance (a C² swing), later ones are ballistic
+                swings[k] = (Swing(lift_m=STANDARD_GRAVITY * flight ** 2 / 8, power=0) if hops
+                             else Swing(lift_m=0.03))
+            hops.append(tt)
+            tt += period
+        # on the toes at touch-down, the legs are as long as standing plus the heel's lift, less a crouch
+        z = _bouncing(t, hops[0], tt, period, stance, heel_mean - crouch, fs)
     else:
         raise ValueError(kind)
     last = {}
@@ -604,7 +682,24 @@ def _on_the_spot(duration, fs, rng, kind: str) -> Plan:
     for side, c in last.items():  # final stance: both feet back together
         k = add(side, c.t_off + 0.3, np.inf, (0.0, half_w if side == 0 else -half_w))
         swings[k] = Swing(lift_m=0.08)
-    return Plan(t, pelvis_xy, z, heading, tilt, contacts, swings)
+    return Plan(t, pelvis_xy, z, heading, tilt, contacts, swings,
+                ankle_smoothing_s=HOP_SMOOTHING_S if kind == "hop_in_place" else 0.0)
+
+
+def _bouncing(t: np.ndarray, first: float, last: float, period: float, stance: float, offset_m: float,
+              fs: float) -> np.ndarray:
+    """Pelvis height (m, relative) of a spring-mass bounce: a half-sine compression in each contact, a
+    ballistic flight between (C¹: the acceleration steps at touch-down, smoothed over
+    :data:`HOP_SMOOTHING_S`), periodic from ``first`` and faded in before it and out after ``last`` (s)."""
+    flight = period - stance
+    v_off = STANDARD_GRAVITY * flight / 2  # take-off speed = touch-down speed, m/s
+    compression = v_off * stance / np.pi  # contact: z = -compression sin(pi tau), matching that speed
+    tau = np.mod(t - first, period)
+    tf = tau - stance
+    z = np.where(tau < stance, -compression * np.sin(np.pi * np.minimum(tau, stance) / stance),
+                 v_off * tf - STANDARD_GRAVITY / 2 * tf ** 2)
+    active = min_jerk((t - first + 0.5) / 0.5) * (1 - min_jerk((t - last) / 0.5))
+    return gaussian_filter1d(z + offset_m, HOP_SMOOTHING_S * fs) * active
 
 
 def _tug(duration, fs, rng) -> Plan:
@@ -853,8 +948,11 @@ MOVEMENTS: dict[str, Callable[[float, float, np.random.Generator], Plan]] = {
     "stop-and-go": lambda d, fs, rng: _walk_like(d, fs, rng, "stop_and_go"),
     "shuffle": lambda d, fs, rng: _walk_like(d, fs, rng, "shuffle"),
     "sit-to-stand": _sit_to_stand,
+    "run-in-place": lambda d, fs, rng: _on_the_spot(d, fs, rng, "run_in_place"),
+    "hop-in-place": lambda d, fs, rng: _on_the_spot(d, fs, rng, "hop_in_place"),
 }
-"""The paper's Table I movements (the first nine), then everyday movements."""
+"""The paper's Table I movements (the first nine), then everyday movements, then forefoot running and
+hopping on the spot (exercise; the iSen recording of ``benchmarks/isen_agreement.py`` ends with hops)."""
 
 TABLE_I = ("walk", "figure-of-eight", "zig-zag", "5-minute-walk", "tug", "speedskater", "jog", "jumping-jacks",
            "high-knee-jog")

@@ -10,7 +10,9 @@ from ckf_pin.cli import main
 from ckf_pin.movements import ANKLE_HEIGHT_M, MOVEMENTS, stance_sliding_m, synthesize
 from ckf_pin.trial import read_trial
 
-FLIGHT = {"speedskater", "jog", "jumping-jacks", "high-knee-jog"}
+FLIGHT = {"speedskater", "jog", "jumping-jacks", "high-knee-jog", "run-in-place", "hop-in-place"}
+FOREFOOT = {"run-in-place", "hop-in-place"}
+"""Movements whose contacts are on the forefoot: the ankle drops and rises in every contact, never still."""
 DEEP_KNEE = {"tug": 100.0, "high-knee-jog": 100.0, "sit-to-stand": 90.0}
 WALKING = (55.0, 90.0)
 KNEE_MAX_RANGE = {  # plausible peak knee flexion per movement, deg (measured: seed 1, asymmetric model)
@@ -19,6 +21,7 @@ KNEE_MAX_RANGE = {  # plausible peak knee flexion per movement, deg (measured: s
     "jog": (80.0, 130.0), "jumping-jacks": (40.0, 100.0), "high-knee-jog": (100.0, 150.0),
     "turn-180": (20.0, 60.0), "turn-360": (20.0, 60.0), "side-steps": (25.0, 65.0),
     "backward-steps": (35.0, 70.0), "shuffle": (20.0, 50.0), "sit-to-stand": (90.0, 125.0),
+    "run-in-place": (60.0, 120.0), "hop-in-place": (35.0, 80.0),
 }
 LONG = {"5-minute-walk": 60.0, "walk-and-stand": 120.0}
 
@@ -82,6 +85,34 @@ def test_reference_is_c2_smooth(trials, movement):
     for point, limit in (("mid_pelvis", 3.0 * scale), ("left_knee", 60.0 * scale), ("right_ankle", 10.0 * scale ** 2)):
         acc = np.diff(ref.point(point), 2, axis=0) / dt ** 2
         assert np.max(np.linalg.norm(np.diff(acc, axis=0), axis=1)) < limit, point
+
+
+@pytest.mark.parametrize("movement", sorted(FOREFOOT))
+def test_forefoot_contacts_are_never_still(trials, movement):
+    """Running and hopping on the forefoot: between the standing start and end no ankle is ever still
+    (the heel drops and rises in every contact), and the body flies ballistically (the pelvis falls at g)."""
+    ref = trials[movement].reference
+    t = trials[movement].time_s
+    moving = (t > 1.5) & (t < t[-1] - 1.5)
+    assert not ref.foot_stationary[moving].any()
+    for side in ("left", "right"):
+        z = ref.point(f"{side}_ankle")[moving, 2]
+        speed = np.linalg.norm(np.gradient(ref.point(f"{side}_ankle")[moving], 0.01, axis=0), axis=1)
+        assert z.min() > ANKLE_HEIGHT_M - 1e-6 and np.percentile(speed, 5) > 0.005
+    pelvis_acc_z = np.gradient(np.gradient(ref.point("mid_pelvis")[moving, 2], 0.01), 0.01)
+    falling = np.mean(np.abs(pelvis_acc_z + 9.81) < 0.5)
+    assert falling > 0.15, falling
+
+
+def test_high_knee_jog_flies_like_a_runner(trials):
+    """The pelvis is in free fall while both feet are off the ground and carried (more than g) while a
+    foot is down: a spring-mass runner (before, its bounce was in antiphase: 1.9 g in flight)."""
+    ref = trials["high-knee-jog"].reference
+    t = trials["high-knee-jog"].time_s
+    moving = (t > 2.0) & (t < t[-1] - 2.0)
+    sf = np.gradient(np.gradient(ref.point("mid_pelvis")[:, 2], 0.01), 0.01) + 9.81
+    down = ref.foot_stationary.any(axis=1)
+    assert np.mean(sf[moving & ~down]) < 2.0 and np.mean(sf[moving & down]) > 12.0
 
 
 def test_walk_and_stand_is_a_third_standing(asymmetric_model):
