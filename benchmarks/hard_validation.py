@@ -237,13 +237,24 @@ CKF_3IMU_PELVIS_Z_GRID = (0.1, 1.0, 30.0, 100.0, 300.0, 1e5)
 """Noise of CKF-3IMU's "pelvis Z = initial height" row in the grid, m² (the paper's 0.1; 1e5: almost off)."""
 
 
+ALTERNATIVES = {
+    "causal": ("CKF-3IMU at the selection grid's lowest point (not the causal default: see hard_selection.txt)",
+               "CKF_3IMU_GRID_LOWEST_POINT"),
+    "smoothed": ("CKF-3IMU without the touch-down floor (the smoothed default's other settings)",
+                 "no touch-down floor"),
+}
+"""Per mode: the CKF-3IMU variant run beside the defaults (so that the kept-aside part reports it too)."""
+
+
 def grid_point() -> dict[str, dict]:
-    """CKF-3IMU at the selection grid's lowest point (not the default), run beside the defaults so that the
-    kept-aside part reports it too."""
+    """The CKF-3IMU variants of :data:`ALTERNATIVES`: causal at the grid's lowest point, smoothed without its
+    second, touch-down pass."""
     from ckf_pin.estimator import CKF_3IMU_GRID_LOWEST_POINT
 
-    return {f"{mode} CKF-3IMU grid point": {"mode": mode, **CKF_3IMU_GRID_LOWEST_POINT, "algorithms": ("ckf-3imu",)}
-            for mode in ("causal", "smoothed")}
+    return {"causal CKF-3IMU alternative": {"mode": "causal", **CKF_3IMU_GRID_LOWEST_POINT,
+                                            "algorithms": ("ckf-3imu",)},
+            "smoothed CKF-3IMU alternative": {"mode": "smoothed", "touchdown_floor": False,
+                                              "algorithms": ("ckf-3imu",)}}
 
 
 def selection() -> dict[str, dict]:
@@ -254,9 +265,10 @@ def selection() -> dict[str, dict]:
     differences, "scaled" knee-angle pseudo-measurement). Its 10-sample run and 3 rad/s rows were
     not adopted: see DEFAULT_STEP_MIN_RUN_SAMPLES in ckf_pin/estimator.py. Nor were the shorter
     variance windows (0.1 and 0.15 s, for the short stances of running): mixed on the suite (better
-    for causal CKF-3IMU, worse for smoothed CKF-3IMU, equal for CKF-3IMU+D). Nor was the lowest point
-    of the joint CKF-3IMU (q, pelvis-z) table (:func:`ckf_3imu_choice`): with it CKF-3IMU+D would lose
-    to CKF-3IMU by more than 0.5 deg on several movements (see CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2).
+    for causal CKF-3IMU, worse for smoothed CKF-3IMU, equal for CKF-3IMU+D). CKF-3IMU's (q, pelvis-z) is
+    chosen per mode (:func:`ckf_3imu_choice`): smoothed at the grid's lowest point, with the touch-down pass
+    on top; causal not at its lowest point (with it CKF-3IMU+D would lose to CKF-3IMU by more than 0.5 deg
+    on several movements, see CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2).
     """
     out: dict[str, dict] = {}
     for mode in ("causal", "smoothed"):
@@ -270,7 +282,8 @@ def selection() -> dict[str, dict]:
         for q in CKF_3IMU_Q_GRID:  # CKF-3IMU alone: its process noise with its pelvis-height prior
             for r in CKF_3IMU_PELVIS_Z_GRID:
                 out[_imu_config(mode, q, r)] = {
-                    "mode": mode, "sigma2_acc": q, "pelvis_height_prior_m2": r, "algorithms": ("ckf-3imu",)}
+                    "mode": mode, "sigma2_acc": q, "pelvis_height_prior_m2": r, "touchdown_floor": False,
+                    "algorithms": ("ckf-3imu",)}
         for gyro in (1.5, 3.0):
             out[f"{mode} detector {gyro:g} rad/s"] = {"mode": mode, "step_gyro_max_rad_s": gyro}
         out[f"{mode} + mean|u| < 2 m/s2"] = {"mode": mode, "step_acc_mean_max_m_s2": 2.0}
@@ -278,6 +291,11 @@ def selection() -> dict[str, dict]:
             out[f"{mode} detector window {window:g} s"] = {"mode": mode, "step_window_s": window}
         for run in (10, 15):  # the shortest kept stationary run (default 6 samples)
             out[f"{mode} shortest run {run} samples"] = {"mode": mode, "step_min_run_samples": run}
+    for (q, r) in TOUCHDOWN_POINTS:  # smoothed CKF-3IMU's second pass, with floor rows at the touch-downs
+        for floor in TOUCHDOWN_FLOORS_M2:
+            out[_touchdown_config(q, r, floor)] = {"sigma2_acc": q, "pelvis_height_prior_m2": r,
+                                                   "touchdown_floor": True, "touchdown_floor_m2": floor,
+                                                   "algorithms": ("ckf-3imu",)}
     for cutoff in (0.0, 1.5, 6.0):
         out[f"smoothed low-pass {cutoff:g} Hz"] = {"distance_lowpass_hz": cutoff, "algorithms": ("ckf-3imu+d",)}
     return out
@@ -428,9 +446,8 @@ def report(rows: list[dict]) -> str:
                                 _select(aside, config=cfg, sigma_dist_m=0.1, condition="realistic",
                                         algorithm="ckf-3imu"))
         for part, part_rows in (("suite", suite), ("KEPT ASIDE", aside)):
-            lines += movement_table(f"{mode.upper()} {part}, CKF-3IMU at the selection grid's lowest point (not the "
-                                    "default: see hard_selection.txt), realistic sensors:",
-                                    _select(part_rows, config=f"{mode} CKF-3IMU grid point", sigma_dist_m=0.1,
+            lines += movement_table(f"{mode.upper()} {part}, {ALTERNATIVES[mode][0]}, realistic sensors:",
+                                    _select(part_rows, config=f"{mode} CKF-3IMU alternative", sigma_dist_m=0.1,
                                             condition="realistic", algorithm="ckf-3imu"))
         lines += movement_table(f"{mode.upper()} ideal sensors, sigma_dist 0, CKF-3IMU+D:",
                                 _select(suite, config=cfg, condition="ideal", algorithm="ckf-3imu+d"))
@@ -451,6 +468,18 @@ def _suite(per_src: dict[str, float], sources: set[str] | None = None) -> float:
     if sources is not None and (set(per_src) != sources or not all(np.isfinite(list(per_src.values())))):
         return float("nan")
     return float(np.mean(list(per_src.values()))) if per_src else float("nan")
+
+
+TOUCHDOWN_POINTS = ((300.0, 0.1), (10000.0, 100.0))
+"""(q, pelvis-z) points at which smoothed CKF-3IMU's touch-down pass is tried: the causal default and the grid's
+lowest smoothed point."""
+TOUCHDOWN_FLOORS_M2 = (0.01, 0.1)
+"""Noises of the touch-down floor row tried, m²."""
+
+
+def _touchdown_config(q: float, r: float, floor: float) -> str:
+    """Name of a smoothed CKF-3IMU row with the touch-down pass."""
+    return f"smoothed CKF-3IMU q{q:g} pelvis-z {r:g} touch-down floor {floor:g}"
 
 
 def _imu_config(mode: str, q: float, r: float) -> str:
@@ -480,50 +509,80 @@ def selection_report(rows: list[dict]) -> str:
 
 
 def ckf_3imu_choice(rows: list[dict]) -> list[str]:
-    """CKF-3IMU's process noise and pelvis-height prior: the grid point with the lowest mean of four suite means
-    (causal and smoothed, bias-removed and plain knee and hip flexion RMSE), each over every suite movement."""
-    from ckf_pin.estimator import CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2, CKF_3IMU_SIGMA2_ACC, PAPER_SIGMA2_ACC
+    """CKF-3IMU's process noise and pelvis-height prior per mode: the grid point with the lowest mean of two suite
+    means (bias-removed and plain knee and hip flexion RMSE, each over every suite movement), then smoothed
+    CKF-3IMU's touch-down pass on top; and how CKF-3IMU+D compares."""
+    from ckf_pin.estimator import (
+        CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2,
+        CKF_3IMU_SIGMA2_ACC,
+        PAPER_SIGMA2_ACC,
+        SMOOTHED_CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2,
+        SMOOTHED_CKF_3IMU_SIGMA2_ACC,
+        EstimatorSettings,
+    )
 
-    default = (CKF_3IMU_SIGMA2_ACC, CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2)
-    if default[0] not in CKF_3IMU_Q_GRID or default[1] not in CKF_3IMU_PELVIS_Z_GRID:
-        raise ValueError(f"CKF-3IMU's default {default} is not a point of the selection grid")
+    defaults = {"causal": (CKF_3IMU_SIGMA2_ACC, CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2),
+                "smoothed": (SMOOTHED_CKF_3IMU_SIGMA2_ACC, SMOOTHED_CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2)}
+    for mode, point in defaults.items():
+        if point[0] not in CKF_3IMU_Q_GRID or point[1] not in CKF_3IMU_PELVIS_Z_GRID:
+            raise ValueError(f"{mode} CKF-3IMU's default {point} is not a point of the selection grid")
+    floor_default = EstimatorSettings().touchdown_floor_m2
     imu_rows = _select(rows, sigma_dist_m=IMU_SIGMA_M, algorithm="ckf-3imu")
     sources = {r["source"] for r in imu_rows}
-    lines = ["\nCKF-3IMU default (q, pelvis-z): mean of the causal and smoothed suite means of bias-removed and plain "
-             "RMSE (deg); rows q, columns pelvis-z (m^2); NaN where a movement is missing",
-             f"{'q':>8s} " + " ".join(f"{r:>8g}" for r in CKF_3IMU_PELVIS_Z_GRID)]
-    best, best_at = np.inf, default
-    for q in CKF_3IMU_Q_GRID:
-        cells = []
-        for r in CKF_3IMU_PELVIS_Z_GRID:
-            scores = []
-            for mode in ("causal", "smoothed"):
-                sel = _select(imu_rows, config=_imu_config(mode, q, r))
-                scores += [_suite(_flexion(sel), sources), _suite(_flexion(sel, "rmse"), sources)]
-            cells.append(float(np.mean(scores)))
-            if cells[-1] < best:
-                best, best_at = cells[-1], (q, r)
-        lines.append(f"{q:8g} " + " ".join(f"{c:8.2f}" for c in cells))
-    if not np.isfinite(best):
-        return lines + ["no grid point covers every movement"]
-    lines.append(f"lowest: q {best_at[0]:g} (m/s^2)^2, pelvis-z {best_at[1]:g} m^2 ({best:.2f} deg); the default: "
-                 f"q {default[0]:g}, pelvis-z {default[1]:g}")
-    points = {"the default": default, "the lowest point": best_at}
+
+    def score(config: str) -> float:
+        sel = _select(imu_rows, config=config)
+        return float(np.mean([_suite(_flexion(sel), sources), _suite(_flexion(sel, "rmse"), sources)]))
+
+    lines = []
+    lowest = {}
     for mode in ("causal", "smoothed"):
+        lines += [f"\n{mode} CKF-3IMU (q, pelvis-z), no touch-down pass: mean of the suite means of bias-removed and "
+                  "plain RMSE (deg); rows q, columns pelvis-z (m^2); NaN where a movement is missing",
+                  f"{'q':>8s} " + " ".join(f"{r:>8g}" for r in CKF_3IMU_PELVIS_Z_GRID)]
+        best, best_at = np.inf, defaults[mode]
+        for q in CKF_3IMU_Q_GRID:
+            cells = [score(_imu_config(mode, q, r)) for r in CKF_3IMU_PELVIS_Z_GRID]
+            for r, c in zip(CKF_3IMU_PELVIS_Z_GRID, cells, strict=True):
+                if c < best:
+                    best, best_at = c, (q, r)
+            lines.append(f"{q:8g} " + " ".join(f"{c:8.2f}" for c in cells))
+        lowest[mode] = best_at
+        lines.append(f"lowest: q {best_at[0]:g} (m/s^2)^2, pelvis-z {best_at[1]:g} m^2 ({best:.2f} deg); the {mode} "
+                     f"default: q {defaults[mode][0]:g}, pelvis-z {defaults[mode][1]:g}")
+    lines.append("\nsmoothed CKF-3IMU with the touch-down pass (a floor row at each touch-down of the first pass's "
+                 "ankle heights): the same score, and the suite mean knee and hip br alone")
+    def br(config: str) -> float:
+        return _suite(_flexion(_select(imu_rows, config=config)), sources)
+
+    for q, r in TOUCHDOWN_POINTS:
+        lines.append(f"  q {q:g}, pelvis-z {r:g}: no pass {score(_imu_config('smoothed', q, r)):.2f} "
+                     f"({br(_imu_config('smoothed', q, r)):.2f})"
+                     + "".join(f"; floor {f:g} m^2 {score(_touchdown_config(q, r, f)):.2f} "
+                               f"({br(_touchdown_config(q, r, f)):.2f})" for f in TOUCHDOWN_FLOORS_M2))
+    smoothed_default = _touchdown_config(*defaults["smoothed"], floor_default)
+    lines.append(f"  the smoothed default: q {defaults['smoothed'][0]:g}, pelvis-z {defaults['smoothed'][1]:g}, "
+                 f"floor {floor_default:g} m^2")
+    compare = {"causal": {"the causal default": _imu_config("causal", *defaults["causal"]),
+                          "the lowest point": _imu_config("causal", *lowest["causal"])},
+               "smoothed": {"the paper's prior, no pass": _imu_config("smoothed", *defaults["causal"]),
+                            "the smoothed default": smoothed_default}}
+    for mode, labels in compare.items():
         d = _flexion(_select(rows, config=f"{mode} q{PAPER_SIGMA2_ACC:g} scaled", sigma_dist_m=IMU_SIGMA_M,
                              algorithm="ckf-3imu+d"))
-        for label, (q, r) in points.items():
-            diff = _worse_than_imu(d, _flexion(_select(imu_rows, config=_imu_config(mode, q, r))))
+        for label, config in labels.items():
+            diff = _worse_than_imu(d, _flexion(_select(imu_rows, config=config)))
             worse = sorted((src for src in diff if diff[src] > 0.5), key=lambda k: -diff[k])
-            lines.append(f"  {mode} CKF-3IMU+D (defaults, 0.1 m) minus CKF-3IMU at {label} (q {q:g}, pelvis-z {r:g}): "
-                         f"worst {max(diff.values(), default=np.nan):+.2f} deg; more than 0.5 deg worse on "
-                         f"{len(worse)} movements" + (f" ({', '.join(f'{w} {diff[w]:+.2f}' for w in worse)})"
-                                                      if worse else ""))
-    lines.append("\nCKF-3IMU knee flexion br per movement (deg), the default / the lowest point:")
-    per = {(mode, label): per_source(_select(imu_rows, config=_imu_config(mode, *point)), "knee_flexion_br")
-           for mode in ("causal", "smoothed") for label, point in points.items()}
+            lines.append(f"  {mode} CKF-3IMU+D (defaults, 0.1 m) minus CKF-3IMU at {label}: worst "
+                         f"{max(diff.values(), default=np.nan):+.2f} deg; more than 0.5 deg worse on {len(worse)} "
+                         "movements" + (f" ({', '.join(f'{w} {diff[w]:+.2f}' for w in worse)})" if worse else ""))
+    lines.append("\nCKF-3IMU knee flexion br per movement (deg): causal, the default / the lowest point; smoothed, "
+                 "the paper's prior without the pass / the smoothed default")
+    per = {(mode, label): per_source(_select(imu_rows, config=config), "knee_flexion_br")
+           for mode, labels in compare.items() for label, config in labels.items()}
+    keys = [(mode, label) for mode, labels in compare.items() for label in labels]
     for src in sorted(sources):
-        c = [per[mode, label].get(src, np.nan) for mode in ("causal", "smoothed") for label in points]
+        c = [per[k].get(src, np.nan) for k in keys]
         lines.append(f"  {src:20s} causal {c[0]:6.2f} / {c[1]:6.2f}   smoothed {c[2]:6.2f} / {c[3]:6.2f}")
     return lines
 

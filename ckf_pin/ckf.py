@@ -98,6 +98,9 @@ MAX_ROWS = 14
 MAX_NNZ = 6
 """Nonzeros of a measurement row at most (the range row: p_MP and one ankle)."""
 """Measurement rows at most: ZUPT (3) + floor (1) per leg, plus 6 distance rows or 3 pelvis rows."""
+FOOT_TOUCHDOWN = 2
+"""The code of a foot that touches down but is not still (a floor row, no ZUPT) in the filter's per-sample foot
+input, beside 1 (stationary: ZUPT and floor rows) and 0 (neither)."""
 MAX_CONSTRAINT_ROWS = 6
 """Thigh length, hinge and (active) range of motion per leg."""
 
@@ -179,6 +182,10 @@ class FilterSettings:
         unconstrained from then on (real data: a 2 m hip-ankle distance after a swing).
     root_tolerance_rad : float
         Tolerance outside the knee range within which a root still counts as inside.
+    r_touchdown_m2, touchdown_height_m : float
+        The floor row of a foot coded :data:`FOOT_TOUCHDOWN`: ankle height = floor +
+        ``touchdown_height_m`` (m; a forefoot contact's ankle is above its flat-foot height) with
+        this noise (m²).
     """
 
     algorithm: Algorithm = "ckf-3imu+d"
@@ -210,6 +217,8 @@ class FilterSettings:
     max_constraint_step_m: float = field(default=0.5, metadata=bounds(0.0, 100.0, min_exclusive=True))
     scale_large_constraint_steps: bool = False
     root_tolerance_rad: float = field(default=ROOT_TOLERANCE_RAD, metadata=bounds(0.0, np.pi))
+    r_touchdown_m2: float = field(default=0.1, metadata=bounds(0.0, 1e6, min_exclusive=True))
+    touchdown_height_m: float = field(default=0.015, metadata=bounds(-1.0, 1.0))
 
     def __post_init__(self) -> None:
         validate_fields(self, owner="filter settings")
@@ -234,7 +243,8 @@ class FilterSettings:
             projection_iterations=int(self.projection_iterations),
             max_constraint_step_m=float(self.max_constraint_step_m),
             scale_large_constraint_steps=bool(self.scale_large_constraint_steps),
-            root_tolerance_rad=float(self.root_tolerance_rad))
+            root_tolerance_rad=float(self.root_tolerance_rad), r_touchdown_m2=float(self.r_touchdown_m2),
+            touchdown_height_m=float(self.touchdown_height_m))
 
 
 class CoreSettings(NamedTuple):
@@ -269,6 +279,8 @@ class CoreSettings(NamedTuple):
     max_constraint_step_m: float
     scale_large_constraint_steps: bool
     root_tolerance_rad: float
+    r_touchdown_m2: float
+    touchdown_height_m: float
 
 
 class Workspace(NamedTuple):
@@ -433,8 +445,9 @@ def measurement_rows(ws: Workspace, st: CoreSettings, x: np.ndarray, P: np.ndarr
                      floor_z: float, pelvis_z0: float, counters: np.ndarray) -> int:
     """ZUPT and floor rows of stationary feet and CKF-3IMU's pelvis rows (spec 4); returns the row count.
 
-    With ``zupt_gate_chi2``, a stationary flag whose prior ankle velocity is
-    implausible (the foot is moving) is refused (counted).
+    ``foot_stationary`` holds a code per leg: 1 (or True) a stationary foot, :data:`FOOT_TOUCHDOWN` a
+    foot known to touch down without being still (a floor row only), 0 none. With ``zupt_gate_chi2``,
+    a stationary flag whose prior ankle velocity is implausible (the foot is moving) is refused (counted).
     """
     return _measurement_rows(ws.row_index, ws.row_coef, ws.row_nnz, ws.row_y, ws.row_r, ws.small, ws.chol, ws.z,
                              ws.step, st, x, P, foot_stationary, floor_z, pelvis_z0, counters)
@@ -452,7 +465,10 @@ def _measurement_rows(index: np.ndarray, coef: np.ndarray, nnz: np.ndarray, y: n
     """:func:`measurement_rows` on the row arrays (and the gate's work arrays)."""
     n = 0
     for leg in range(2):
-        if foot_stationary[leg]:
+        if foot_stationary[leg] == FOOT_TOUCHDOWN:
+            n = _add_row(index, coef, nnz, y, r, n, 3 + 3 * leg + 2, 1.0, 0, 0.0, 0, 0.0, 1,
+                         floor_z + st.touchdown_height_m, st.r_touchdown_m2)
+        elif foot_stationary[leg]:
             if st.zupt_gate_chi2 > 0.0 and _zupt_chi2(small, chol, z, w, x, P, leg, st.r_zupt) > st.zupt_gate_chi2:
                 counters[C.zupts_rejected] += 1
                 continue
@@ -1135,7 +1151,7 @@ class ConstrainedKalmanFilter:
     def update(self, foot_stationary: np.ndarray, distances_m: np.ndarray | None, geo_k: np.ndarray) -> np.ndarray:
         """Stages 2-5; returns each leg's knee angle of the distance pseudo-measurement (NaN where none), rad."""
         ws, st = self.workspace, self.core
-        n = measurement_rows(ws, st, self.x, self.P, np.asarray(foot_stationary, dtype=np.bool_), self.floor_z,
+        n = measurement_rows(ws, st, self.x, self.P, np.asarray(foot_stationary, dtype=np.int8), self.floor_z,
                              self.pelvis_z0, self.counters)
         ws.knee_measured[:] = np.nan
         if st.with_distances and distances_m is not None:
@@ -1162,7 +1178,7 @@ class ConstrainedKalmanFilter:
         """
         empty_x, empty_p = np.empty(0), np.empty((0, 0))
         ok = filter_step(self.k, self.x, self.P, np.ascontiguousarray(u, dtype=float),
-                         np.ascontiguousarray(foot_stationary, dtype=np.bool_),
+                         np.ascontiguousarray(foot_stationary, dtype=np.int8),
                          np.ascontiguousarray(distances_m, dtype=float), np.ascontiguousarray(geo_k, dtype=float),
                          self.knee_limits_rad, self.core, self.dt, self.floor_z, self.pelvis_z0, self.workspace,
                          self.counters, empty_x, empty_p, empty_x, empty_p)
@@ -1181,7 +1197,7 @@ class ConstrainedKalmanFilter:
         """
         n = len(u)
         u = np.ascontiguousarray(u, dtype=float)
-        flags = np.ascontiguousarray(foot_stationary, dtype=np.bool_)
+        flags = np.ascontiguousarray(foot_stationary, dtype=np.int8)
         dist = np.ascontiguousarray(distances_m, dtype=float)
         geo = np.ascontiguousarray(geo, dtype=float)
         states, pdiag = np.empty((n, N_STATE)), np.empty((n, N_STATE))

@@ -82,20 +82,25 @@ DEFAULT_DISTANCE_NOISE_FLOOR_M2 = 1e-4
 SMOOTHED_SIGMA2_ACC = 100.0
 """(m/s²)²: the smoother's process noise."""
 CKF_3IMU_SIGMA2_ACC = 300.0
-"""(m/s²)²: CKF-3IMU's process noise, causal and smoothed (without distances the hard suite's best
-lies higher: by bias-removed RMSE 300 against 100 and 1000 at the paper's pelvis-height prior,
+"""(m/s²)²: causal CKF-3IMU's process noise (without distances the hard suite's best lies higher than the
+paper's: by bias-removed RMSE 300 against 100 and 1000 at the paper's pelvis-height prior,
 docs/results/hard_selection.txt)."""
 PAPER_PELVIS_HEIGHT_PRIOR_M2 = 0.1
 """m²: the paper's noise of CKF-3IMU's "pelvis Z = initial height" row (spec 4)."""
 CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2 = PAPER_PELVIS_HEIGHT_PRIOR_M2
-"""m²: our default for that row, the paper's. The selection grid's joint (q, pelvis-z) table
-(hard_selection.txt) is lowest at :data:`CKF_3IMU_GRID_LOWEST_POINT` (CKF-3IMU suite means: causal 13.48 -> 9.77
-deg, smoothed 9.40 -> 6.96 deg bias-removed), but with it causal CKF-3IMU+D at 0.1 m would be more than 0.5 deg
-worse than CKF-3IMU on 7 movements (issue 10's target), so both stay the paper's until CKF-3IMU+D gains as much."""
+"""m²: causal CKF-3IMU's noise of that row, the paper's. The selection grid's joint (q, pelvis-z) table
+(hard_selection.txt) is lowest at :data:`CKF_3IMU_GRID_LOWEST_POINT` for causal runs too (suite mean 13.48 ->
+9.77 deg bias-removed), but with it causal CKF-3IMU+D at 0.1 m would be more than 0.5 deg worse than CKF-3IMU on
+7 movements (issue 10's target), so the causal filter keeps the paper's prior."""
 CKF_3IMU_GRID_LOWEST_POINT = {"sigma2_acc": 1e4, "pelvis_height_prior_m2": 100.0}
-"""The selection grid's lowest CKF-3IMU point (hard_selection.txt), not the default (see
-:data:`CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2`): ``EstimatorSettings(algorithm="ckf-3imu", **CKF_3IMU_GRID_LOWEST_POINT)``.
-A narrow dip of a 3-seed grid along the prior's axis (at q 1e4: 10.91 / 10.39 / 11.78 deg at 30 / 100 / 300 m²)."""
+"""The selection grid's lowest CKF-3IMU point (hard_selection.txt): smoothed CKF-3IMU's defaults
+(:data:`SMOOTHED_CKF_3IMU_SIGMA2_ACC`, :data:`SMOOTHED_CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2`), not causal ones (see
+:data:`CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2`). A narrow dip of a 3-seed grid along the prior's axis (at q 1e4:
+10.91 / 10.39 / 11.78 deg at 30 / 100 / 300 m²), kept because the kept-aside part agrees (hard.txt)."""
+SMOOTHED_CKF_3IMU_SIGMA2_ACC = CKF_3IMU_GRID_LOWEST_POINT["sigma2_acc"]
+"""(m/s²)²: smoothed CKF-3IMU's process noise."""
+SMOOTHED_CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2 = CKF_3IMU_GRID_LOWEST_POINT["pelvis_height_prior_m2"]
+"""m²: smoothed CKF-3IMU's pelvis-height prior: nearly free, the accelerations and the touch-downs carry it."""
 SMOOTHED_DISTANCE_LOWPASS_HZ = 6.0
 """Hz: zero-phase low-pass of the distances before a smoothed run."""
 """Our defaults where the paper has none, chosen on the hard validation suite's trials (not its kept-aside ones):
@@ -178,8 +183,17 @@ class EstimatorSettings:
         A constraint iteration that would move a position by more than 0.5 m is scaled down and
         taken instead of abandoned (:class:`~ckf_pin.ckf.FilterSettings`; None: on, off with ``paper``).
     pelvis_height_prior_m2 : float or None
-        Noise of CKF-3IMU's "pelvis Z = initial height" row, m² (None:
-        :data:`CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2`; the paper's 0.1 with ``paper``).
+        Noise of CKF-3IMU's "pelvis Z = initial height" row, m² (None: causal
+        :data:`CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2`, smoothed :data:`SMOOTHED_CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2`; the
+        paper's 0.1 with ``paper``).
+    touchdown_floor : bool or None
+        Ours, smoothed mode: a second pass of the smoother with a floor row at each touch-down that the
+        first pass's ankle heights show (:func:`ckf_pin.preprocessing.touchdowns_at_ankle_minima`: feet
+        that land without ever being still, as on the forefoot). None: on for CKF-3IMU, off for
+        CKF-3IMU+D and with ``paper``; ignored in causal mode.
+    touchdown_floor_m2 : float
+        Noise of that floor row, m² (per sample, over the 50 ms around each touch-down; the row puts the
+        ankle :data:`ckf_pin.ckf.FilterSettings` ``touchdown_height_m`` above its standing height).
     """
 
     algorithm: Algorithm = "ckf-3imu+d"
@@ -210,6 +224,8 @@ class EstimatorSettings:
     step_min_run_samples: int | None = field(default=None, metadata=bounds(1, 100000))
     scale_large_constraint_steps: bool | None = None
     pelvis_height_prior_m2: float | None = field(default=None, metadata=bounds(0.0, 1e8, min_exclusive=True))
+    touchdown_floor: bool | None = None
+    touchdown_floor_m2: float = field(default=0.1, metadata=bounds(0.0, 1e6, min_exclusive=True))
 
     def __post_init__(self) -> None:
         validate_fields(self, owner="settings")
@@ -253,7 +269,7 @@ class EstimatorSettings:
             if self.paper:
                 sigma2 = PAPER_SIGMA2_ACC
             elif self.algorithm == "ckf-3imu":
-                sigma2 = CKF_3IMU_SIGMA2_ACC
+                sigma2 = SMOOTHED_CKF_3IMU_SIGMA2_ACC if self.mode == "smoothed" else CKF_3IMU_SIGMA2_ACC
             else:
                 sigma2 = SMOOTHED_SIGMA2_ACC if self.mode == "smoothed" else PAPER_SIGMA2_ACC
         return FilterSettings(
@@ -278,7 +294,10 @@ class EstimatorSettings:
             scale_large_constraint_steps=(not self.paper if self.scale_large_constraint_steps is None
                                           else self.scale_large_constraint_steps),
             r_pelvis_z=(self.pelvis_height_prior_m2 if self.pelvis_height_prior_m2 is not None
-                        else (PAPER_PELVIS_HEIGHT_PRIOR_M2 if self.paper else CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2)),
+                        else PAPER_PELVIS_HEIGHT_PRIOR_M2 if self.paper
+                        else SMOOTHED_CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2 if self.mode == "smoothed"
+                        else CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2),
+            r_touchdown_m2=self.touchdown_floor_m2,
         )
 
     def step_detection(self) -> StepDetection:
@@ -292,6 +311,15 @@ class EstimatorSettings:
                              gyro_max_rad_s=math.inf if gyro is None or self.paper else gyro,
                              acc_mean_max_m_s2=math.inf if acc is None or self.paper else acc,
                              speed_max_m_s=math.inf if speed is None or self.paper else speed)
+
+    @property
+    def use_touchdown_floor(self) -> bool:
+        """Whether a smoothed run makes its second pass with floor rows at the touch-downs."""
+        if self.mode != "smoothed":
+            return False
+        if self.touchdown_floor is not None:
+            return self.touchdown_floor
+        return self.algorithm == "ckf-3imu" and not self.paper
 
     @property
     def use_lever_arm(self) -> bool:
@@ -485,9 +513,19 @@ class Estimator:
         if self.settings.mode == "smoothed":
             from .smoother import smooth
 
-            states, causal, pdiag, backward = smooth(kf, pre.free_acceleration, pre.foot_stationary,
+            states, causal, pdiag, backward = smooth(kf, pre.free_acceleration, pre.foot_codes(),
                                                      prepared.distances_m, geo, window=self.settings.smoother_window,
                                                      progress=self.progress)
+            if self.settings.use_touchdown_floor:
+                from .preprocessing import touchdowns_at_ankle_minima
+
+                # the first pass shows where each foot came down; the second holds it to the floor there
+                pre.foot_touchdown = touchdowns_at_ankle_minima(states[:, [5, 8]], pre.foot_stationary,
+                                                                trial.sampling_rate_hz)
+                kf = build_filter(self.settings, prepared.start, trial.sampling_rate_hz, trial.distance_sigma_m)
+                states, causal, pdiag, backward = smooth(kf, pre.free_acceleration, pre.foot_codes(),
+                                                         prepared.distances_m, geo,
+                                                         window=self.settings.smoother_window, progress=self.progress)
             counters = kf.counters_dict()
             from .ckf import counters_dict
 

@@ -37,11 +37,24 @@ class Preprocessed:
     free_acceleration : ndarray, shape (N, 9)
         ``u = [u_MP, u_LA, u_RA]`` in the world frame, m/s².
     foot_stationary : ndarray, shape (N, 2) of bool
+    foot_touchdown : ndarray, shape (N, 2) of bool, optional
+        Feet that touch down without being still (:func:`touchdowns_at_ankle_minima`): a floor
+        row, no ZUPT. None: none.
     """
 
     rotations: dict[str, np.ndarray]
     free_acceleration: np.ndarray
     foot_stationary: np.ndarray
+    foot_touchdown: np.ndarray | None = None
+
+    def foot_codes(self) -> np.ndarray:
+        """The filter's per-sample foot input (N, 2) int8: 1 stationary, :data:`ckf_pin.ckf.FOOT_TOUCHDOWN`, 0."""
+        from .ckf import FOOT_TOUCHDOWN
+
+        codes = np.asarray(self.foot_stationary, dtype=np.int8).copy()
+        if self.foot_touchdown is not None:
+            codes[self.foot_touchdown & ~np.asarray(self.foot_stationary, dtype=bool)] = FOOT_TOUCHDOWN
+        return codes
 
 
 def segment_rotations(sensor_to_world: np.ndarray, segment_from_sensor: np.ndarray) -> np.ndarray:
@@ -468,6 +481,53 @@ def preprocess(sensor_to_world: dict[str, np.ndarray], acc: dict[str, np.ndarray
     flags = np.stack([detect_stationary(u_all[:, 3 + 3 * leg:6 + 3 * leg], rate_hz, gyr[shank], detection)
                       for leg, shank in enumerate(("left_shank", "right_shank"))], axis=1)
     return Preprocessed(rotations, u_all, flags)
+
+
+TOUCHDOWN_PROMINENCE_M = 0.02
+"""A local minimum of an estimated ankle height is a touch-down if the ankle rose at least this much on both
+sides of it (m; ``scipy.signal.find_peaks`` prominence)."""
+TOUCHDOWN_FLAG_GAP_S = 0.3
+"""... and no stationary flag of that leg lies within this time of it (s): there the ZUPT already holds the foot."""
+TOUCHDOWN_HALF_S = 0.02
+"""Half the span around a touch-down's minimum that gets the floor row, s."""
+TOUCHDOWN_MIN_SPACING_S = 0.2
+"""Touch-downs of one leg at least this far apart, s (running steps of one leg are 0.3 s or more apart)."""
+
+
+def touchdowns_at_ankle_minima(ankle_z_m: np.ndarray, foot_stationary: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Where each foot touched down without being still, from an estimate of the ankle heights (N, 2) bool.
+
+    A foot in the air must come down to the floor before it rises again, so each local minimum of
+    the ankle's height that stands out by :data:`TOUCHDOWN_PROMINENCE_M` is a contact, even where the
+    ankle is never still (running or hopping on the forefoot) and the stationary detector finds
+    nothing. Minima within :data:`TOUCHDOWN_FLAG_GAP_S` of a stationary flag are left to it.
+
+    Parameters
+    ----------
+    ankle_z_m : ndarray, shape (N, 2)
+        Estimated ankle heights (left, right), m, world z (a first smoothing pass).
+    foot_stationary : ndarray, shape (N, 2) of bool
+    rate_hz : float
+    """
+    from scipy.ndimage import maximum_filter1d
+    from scipy.signal import find_peaks
+
+    stationary = np.asarray(foot_stationary, dtype=bool)
+    out = np.zeros(stationary.shape, dtype=bool)
+    half = int(round(TOUCHDOWN_HALF_S * rate_hz))
+    gap = int(round(TOUCHDOWN_FLAG_GAP_S * rate_hz))
+    for leg in range(2):
+        near_flag = maximum_filter1d(stationary[:, leg].astype(np.uint8), 2 * gap + 1, mode="nearest").astype(bool)
+        z = np.asarray(ankle_z_m[:, leg], dtype=float)
+        if not np.isfinite(z).any():
+            continue
+        if not np.isfinite(z).all():
+            z = np.interp(np.arange(len(z)), np.flatnonzero(np.isfinite(z)), z[np.isfinite(z)])
+        minima, _ = find_peaks(-z, prominence=TOUCHDOWN_PROMINENCE_M,
+                               distance=max(1, int(round(TOUCHDOWN_MIN_SPACING_S * rate_hz))))
+        for k in minima[~near_flag[minima]]:
+            out[max(0, k - half):k + half + 1, leg] = True
+    return out & ~stationary
 
 
 OUTLIER_WINDOW_S = 0.5

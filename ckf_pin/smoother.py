@@ -126,7 +126,7 @@ def smooth(kf: ConstrainedKalmanFilter, u: np.ndarray, foot_stationary: np.ndarr
     n = len(u)
     window = max(2, int(window))
     u = np.ascontiguousarray(u, dtype=float)
-    flags = np.ascontiguousarray(foot_stationary, dtype=np.bool_)
+    flags = np.ascontiguousarray(foot_stationary, dtype=np.int8)
     dist = np.ascontiguousarray(distances_m, dtype=float)
     geo = np.ascontiguousarray(geo, dtype=float)
     starts = list(range(0, n, window))

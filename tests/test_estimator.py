@@ -51,18 +51,25 @@ def test_constraints_hold_in_the_estimate(results, example_model):
         assert knee.min() > -np.deg2rad(5) and knee.max() < np.deg2rad(165)
 
 
-def test_distances_help_on_the_real_trial(results, example_trial):
-    # measured (README): CKF-3IMU+D knee/hip flexion bias-removed 6.2/5.4 deg vs CKF-3IMU 7.4/6.4
-    plain = flexion_br(results["ckf-3imu"], example_trial)
-    with_d = flexion_br(results["ckf-3imu+d"], example_trial)
-    assert with_d["knee_flexion"] <= plain["knee_flexion"]
-    assert with_d["hip_flexion"] <= plain["hip_flexion"]
-    assert with_d["knee_flexion"] < 8.0 and with_d["hip_flexion"] < 8.0
+def test_both_algorithms_are_accurate_on_the_real_trial(results, example_trial, example_model):
+    # measured on the bundled straight treadmill walk (knee / hip flexion bias-removed, deg): smoothed
+    # CKF-3IMU 1.63 / 1.74 (its touch-down pass and nearly free pelvis height), CKF-3IMU+D 2.64 / 2.65; causal
+    # 3.55 / 3.64 and 4.11 / 4.08. On this straight walk the distances do not help: the suite's turning,
+    # standing and jumping trials are where they do (hard.txt)
+    for mode in ("smoothed", "causal"):
+        for alg in ("ckf-3imu", "ckf-3imu+d"):
+            settings = EstimatorSettings(algorithm=alg, mode=mode)
+            result = results[alg] if mode == "smoothed" else Estimator(settings).estimate(example_trial, example_model)
+            br = flexion_br(result, example_trial)
+            assert br["knee_flexion"] < 5.0 and br["hip_flexion"] < 5.0, (mode, alg, br)
 
 
 def test_pelvis_height_prior_is_a_setting(example_trial, example_model, results):
-    assert EstimatorSettings(algorithm="ckf-3imu").filter_settings().r_pelvis_z == 0.1  # the paper's (spec 4)
-    assert EstimatorSettings(algorithm="ckf-3imu", paper=True).filter_settings().r_pelvis_z == 0.1
+    # causal: the paper's (spec 4); smoothed: the selection grid's lowest point (hard_selection.txt)
+    assert EstimatorSettings(algorithm="ckf-3imu", mode="causal").filter_settings().r_pelvis_z == 0.1
+    assert EstimatorSettings(algorithm="ckf-3imu").filter_settings().r_pelvis_z == 100.0
+    for mode in ("smoothed", "causal"):
+        assert EstimatorSettings(algorithm="ckf-3imu", mode=mode, paper=True).filter_settings().r_pelvis_z == 0.1
     assert EstimatorSettings(algorithm="ckf-3imu", pelvis_height_prior_m2=100.0).filter_settings().r_pelvis_z == 100.0
     assert EstimatorSettings(paper=True, pelvis_height_prior_m2=100.0).filter_settings().r_pelvis_z == 100.0
     for bad in (0.0, -1.0, float("nan"), float("inf")):
@@ -73,29 +80,33 @@ def test_pelvis_height_prior_is_a_setting(example_trial, example_model, results)
     np.testing.assert_array_equal(other.state, results["ckf-3imu+d"].state)
 
 
-def test_the_selection_grids_lowest_ckf_3imu_point_on_the_real_trial(results, example_trial, example_model):
-    # hard_selection.txt's lowest CKF-3IMU point (CKF_3IMU_GRID_LOWEST_POINT), not the default (see
-    # CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2); measured on the bundled walk, smoothed: knee br 1.66 deg (plain 3.82)
-    # against the defaults' 5.81 (13.42)
-    default = evaluate(results["ckf-3imu"].pose, example_trial.reference)["angles"]
-    grid = Estimator(EstimatorSettings(algorithm="ckf-3imu", **CKF_3IMU_GRID_LOWEST_POINT)).estimate(
+PREVIOUS_SMOOTHED_CKF_3IMU = {"sigma2_acc": 300.0, "pelvis_height_prior_m2": 0.1, "touchdown_floor": False}
+"""Smoothed CKF-3IMU's settings before the selection grid's lowest point and the touch-down pass (the causal ones)."""
+
+
+def test_smoothed_ckf_3imu_defaults_on_the_real_trial(results, example_trial, example_model):
+    # the selection grid's lowest CKF-3IMU point (CKF_3IMU_GRID_LOWEST_POINT) is the smoothed default; measured on
+    # the bundled walk: knee br 1.63 deg (1.66 without the touch-down pass, which finds no touch-down to add on a
+    # walk whose every stance is flagged) against 5.81 with the previous settings
+    previous = Estimator(EstimatorSettings(algorithm="ckf-3imu", **PREVIOUS_SMOOTHED_CKF_3IMU)).estimate(
         example_trial, example_model)
-    lowest = evaluate(grid.pose, example_trial.reference)["angles"]
+    default = evaluate(results["ckf-3imu"].pose, example_trial.reference)["angles"]
+    before = evaluate(previous.pose, example_trial.reference)["angles"]
 
     def knee(rows, key):
         return next(r[key] for r in rows if r["side"] == "mean" and r["joint"] == "knee_flexion")
 
-    assert knee(lowest, "rmse_bias_removed_deg") < 0.5 * knee(default, "rmse_bias_removed_deg")
-    assert knee(lowest, "rmse_deg") < 0.5 * knee(default, "rmse_deg")
+    assert knee(default, "rmse_bias_removed_deg") < 0.5 * knee(before, "rmse_bias_removed_deg")
+    assert knee(default, "rmse_deg") < 0.5 * knee(before, "rmse_deg")
     # the accelerations still carry it (no gait prior): with every sensor's free acceleration zeroed
-    # (it reads gravity only) the knee error is much larger (measured 12.47 deg against 1.66)
+    # (it reads gravity only) the knee error is much larger (measured 12.47 deg against 1.66 without the pass)
     blind = deepcopy(example_trial)
     for rec in blind.sensors.values():
         rec.acc = np.einsum("nji,j->ni", quat_wxyz_to_matrix(rec.quat_wxyz), -GRAVITY_WORLD)
     no_acc = Estimator(EstimatorSettings(algorithm="ckf-3imu", **CKF_3IMU_GRID_LOWEST_POINT)).estimate(
         blind, example_model)
     blind_rows = evaluate(no_acc.pose, example_trial.reference)["angles"]
-    assert knee(blind_rows, "rmse_bias_removed_deg") > 3.0 * knee(lowest, "rmse_bias_removed_deg")
+    assert knee(blind_rows, "rmse_bias_removed_deg") > 3.0 * knee(default, "rmse_bias_removed_deg")
 
 
 def test_dropouts_and_outliers(example_trial, example_model, results):

@@ -93,7 +93,7 @@ def _filter_args(n: int = 50):
     geo[:, :, 2] = [0.0, 0.0, -0.43]
     geo[:, :, 3] = [0.0, 1.0, 0.0]
     distances = np.full((n, 2), 0.86)
-    return [0, n, x, 0.01 * np.eye(18), rng.normal(0.0, 0.5, (n, 9)), np.zeros((n, 2), np.bool_), distances,
+    return [0, n, x, 0.01 * np.eye(18), rng.normal(0.0, 0.5, (n, 9)), np.zeros((n, 2), np.int8), distances,
             geo, np.array([[0.0, 2.8], [0.0, 2.8]]), FilterSettings().core(), 0.01, -0.9, 0.0, new_workspace(),
             new_counters(), np.zeros((n, 18)), np.zeros((n, 18)), np.empty((0, 18)), np.empty((0, 18, 18)),
             np.empty((0, 18)), np.empty((0, 18, 18)), 0]

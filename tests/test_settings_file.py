@@ -11,12 +11,14 @@ from ckf_pin.examples import example_path
 from ckf_pin import InputError, SubjectModel
 from ckf_pin.batch import BatchSettings, trial_key
 from ckf_pin.cli import main
-from ckf_pin.estimator import CKF_3IMU_GRID_LOWEST_POINT, Estimator, EstimatorSettings
+from ckf_pin.estimator import Estimator, EstimatorSettings
 from ckf_pin.settings_file import read_settings_file
 from ckf_pin.trial import read_reference, read_trial
 
-GRID_POINT = "[settings]\n" + "".join(f"{k} = {v!r}\n" for k, v in CKF_3IMU_GRID_LOWEST_POINT.items())
-"""The selection grid's lowest CKF-3IMU point (README, Defaults) as a settings file."""
+OTHER = {"sigma2_acc": 1000.0, "pelvis_height_prior_m2": 1.0, "touchdown_floor": False}
+"""CKF-3IMU settings that are neither the causal nor the smoothed defaults."""
+OTHER_FILE = "[settings]\nsigma2_acc = 1000.0\npelvis_height_prior_m2 = 1.0\ntouchdown_floor = false\n"
+"""They as a settings file."""
 
 
 @pytest.fixture
@@ -31,12 +33,12 @@ def _knee(path):
 
 def test_run_applies_the_settings_file(trial_dir, tmp_path):
     settings = tmp_path / "s.toml"
-    settings.write_text(GRID_POINT)
+    settings.write_text(OTHER_FILE)
     base = ["run", str(trial_dir), "--algorithm", "ckf-3imu", "--no-progress", "-o"]
     assert main([*base, str(tmp_path / "default.csv")]) == 0
     assert main([*base, str(tmp_path / "grid.csv"), "--settings", str(settings)]) == 0
     trial = read_trial(trial_dir)
-    api = Estimator(EstimatorSettings(algorithm="ckf-3imu", init="reference", **CKF_3IMU_GRID_LOWEST_POINT)).estimate(
+    api = Estimator(EstimatorSettings(algorithm="ckf-3imu", init="reference", **OTHER)).estimate(
         trial, SubjectModel.from_urdf(trial.model_path))
     grid = _knee(tmp_path / "grid.csv")
     np.testing.assert_allclose(grid, api.pose.point("left_knee"), atol=1e-6)  # the CSV's precision
@@ -45,7 +47,7 @@ def test_run_applies_the_settings_file(trial_dir, tmp_path):
 
 def test_causal_run_applies_the_settings_file(trial_dir, tmp_path):
     settings = tmp_path / "s.toml"
-    settings.write_text(GRID_POINT)
+    settings.write_text(OTHER_FILE)
     base = ["run", str(trial_dir), "--algorithm", "ckf-3imu", "--causal", "--no-progress", "-o"]
     assert main([*base, str(tmp_path / "default.csv")]) == 0
     assert main([*base, str(tmp_path / "grid.csv"), "--settings", str(settings)]) == 0
@@ -82,14 +84,14 @@ def test_a_missing_settings_file_and_one_named_as_the_output(trial_dir, tmp_path
     assert main(["run", str(trial_dir), "--settings", str(tmp_path / "none.toml"), "-o", str(out)]) == 2
     assert "settings file not found" in capsys.readouterr().err
     settings = tmp_path / "s.toml"
-    settings.write_text(GRID_POINT)
+    settings.write_text(OTHER_FILE)
     assert main(["run", str(trial_dir), "--settings", str(settings), "-o", str(settings), "--force"]) == 2
-    assert settings.read_text() == GRID_POINT  # an input is never overwritten
+    assert settings.read_text() == OTHER_FILE  # an input is never overwritten
 
 
 def test_batch_applies_the_settings_file_and_keys_on_it(trial_dir, tmp_path, capsys):
     settings = tmp_path / "s.toml"
-    settings.write_text(GRID_POINT)
+    settings.write_text(OTHER_FILE)
     further = tuple(sorted(read_settings_file(settings).items()))
     assert trial_key(trial_dir, BatchSettings(further=further), "code") != trial_key(trial_dir, BatchSettings(), "code")
     results = tmp_path / "r"
@@ -105,11 +107,11 @@ def test_batch_refuses_a_settings_file_it_would_write_over(trial_dir, tmp_path, 
     results = tmp_path / "r"
     for inside in (results / "summary.csv", results / "trials" / "walk" / "s.toml"):
         inside.parent.mkdir(parents=True, exist_ok=True)
-        inside.write_text(GRID_POINT)
+        inside.write_text(OTHER_FILE)
         assert main(["batch", str(trial_dir), "-o", str(results), "--settings", str(inside), "--no-progress"]) == 2
         assert f"{inside}: --settings: is a file that batch writes" in capsys.readouterr().err
-        assert inside.read_text() == GRID_POINT
+        assert inside.read_text() == OTHER_FILE
     kept = results / "settings.toml"  # beside the results: read, never written
-    kept.write_text(GRID_POINT)
+    kept.write_text(OTHER_FILE)
     assert main(["batch", str(trial_dir), "-o", str(results), "-j", "1", "--settings", str(kept), "--no-progress"]) == 0
-    assert kept.read_text() == GRID_POINT
+    assert kept.read_text() == OTHER_FILE
