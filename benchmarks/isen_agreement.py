@@ -21,8 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ckf_pin.estimator import CKF_3IMU_GRID_LOWEST_POINT
-
 REPO = Path(__file__).resolve().parents[1]
 COLUMN_MAP = REPO / "examples" / "isen" / "isen_columns.toml"
 SENSOR_MAP = "pelvis=BOLTWOODITE,left_shank=MIARGYRITE,right_shank=KARENAI"
@@ -35,16 +33,15 @@ VENDOR_COLUMNS = {"right_hip_flexion": "Flexo-extensión cadera derecha::Y",
 COMMAND = "python benchmarks/isen_agreement.py"
 SENSOR_IDS = {"pelvis": "BOLTWOODITE", "left_shank": "MIARGYRITE", "right_shank": "KARENAI"}
 NOT_DEFAULT = {
+    "the previous smoothed settings (sigma2_acc 300, pelvis_height_prior_m2 0.1, no touch-down pass; causal "
+    "CKF-3IMU's)": ({"sigma2_acc": 300.0, "pelvis_height_prior_m2": 0.1, "touchdown_floor": False},
+                    "the hard suite and its kept-aside part prefer the grid's lowest point with the touch-down pass "
+                    "(hard_selection.txt, hard.txt)"),
+    "no touch-down pass (touchdown_floor false)": ({"touchdown_floor": False},
+                                                   "the pass is chosen on the hard suite (hard_selection.txt)"),
     "step_window_s 0.1 (default 0.25 s)": ({"step_window_s": 0.1},
                                             'mixed on the hard suite (hard_selection.txt, "detector window")'),
     "step_window_s 0.15": ({"step_window_s": 0.15}, "the same"),
-    "sigma2_acc 1000 (default 300)": ({"sigma2_acc": 1000.0},
-                                      "the suite prefers 300 by bias-removed RMSE at the paper's pelvis-height prior "
-                                      "(hard_selection.txt)"),
-    ", ".join(f"{k} {v:g}" for k, v in CKF_3IMU_GRID_LOWEST_POINT.items()) + " (the grid's lowest point)": (
-        CKF_3IMU_GRID_LOWEST_POINT,
-        "the selection grid's lowest CKF-3IMU point; with it CKF-3IMU+D at 0.1 m loses to CKF-3IMU by over 0.5 deg on "
-        "several movements (hard_selection.txt)"),
 }
 """Settings tried here that are not defaults: name -> (EstimatorSettings fields, why not)."""
 # The stated placement (segment_from_sensor, rows = segment x/y/z in sensor axes; the column map's

@@ -140,9 +140,9 @@ class EstimatorSettings:
         that follows a standing start, zero-phase low-passed distances. "causal":
         nothing uses the future (what :class:`StreamingEstimator` gives).
     sigma2_acc : float or None
-        Process noise, (m/s²)² (None: the paper's 100 with ``paper``;
-        :data:`CKF_3IMU_SIGMA2_ACC` for CKF-3IMU; for CKF-3IMU+D the paper's 100
-        causal and :data:`SMOOTHED_SIGMA2_ACC` smoothed).
+        Process noise, (m/s²)² (None: the paper's 100 with ``paper``; for CKF-3IMU
+        :data:`CKF_3IMU_SIGMA2_ACC` causal and :data:`SMOOTHED_CKF_3IMU_SIGMA2_ACC` smoothed;
+        for CKF-3IMU+D the paper's 100 causal and :data:`SMOOTHED_SIGMA2_ACC` smoothed).
     distance_lowpass_hz : float or None
         Zero-phase low-pass cut-off of the distances before use, Hz (smoothed mode only;
         None: :data:`SMOOTHED_DISTANCE_LOWPASS_HZ`, 0: off).
