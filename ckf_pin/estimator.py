@@ -352,7 +352,8 @@ class EstimationResult:
         What the estimator chose that the user should know (e.g. a stated sensor
         position overriding the model's).
     causal_state : ndarray or None, shape (N, 18)
-        The forward filter's states of a smoothed run (None for a causal run).
+        The forward filter's states of a smoothed run (of its first pass when it makes a touch-down
+        pass, see ``touchdown_floor``; None for a causal run).
     """
 
     time_s: np.ndarray
@@ -523,9 +524,10 @@ class Estimator:
                 pre.foot_touchdown = touchdowns_at_ankle_minima(states[:, [5, 8]], pre.foot_stationary,
                                                                 trial.sampling_rate_hz)
                 kf = build_filter(self.settings, prepared.start, trial.sampling_rate_hz, trial.distance_sigma_m)
-                states, causal, pdiag, backward = smooth(kf, pre.free_acceleration, pre.foot_codes(),
-                                                         prepared.distances_m, geo,
-                                                         window=self.settings.smoother_window, progress=self.progress)
+                # causal_state stays the first pass's forward filter: the second's uses the smoothed touch-downs
+                states, _, pdiag, backward = smooth(kf, pre.free_acceleration, pre.foot_codes(),
+                                                    prepared.distances_m, geo,
+                                                    window=self.settings.smoother_window, progress=self.progress)
             counters = kf.counters_dict()
             from .ckf import counters_dict
 

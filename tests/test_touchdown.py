@@ -102,6 +102,8 @@ def test_the_touchdown_pass_holds_forefoot_running_to_the_floor(running_trial):
     assert hip_ankle_error_m(with_pass) < 0.5 * hip_ankle_error_m(without)
     # the output's stationary flags stay the detector's: a touch-down is no stationary foot
     np.testing.assert_array_equal(with_pass.pose.foot_stationary, without.pose.foot_stationary)
+    # and the forward filter reported is the first pass's, a causal run of the same settings
+    np.testing.assert_array_equal(with_pass.causal_state, without.causal_state)
 
 
 def test_the_touchdown_pass_is_smoothed_ckf_3imus_only(running_trial):
