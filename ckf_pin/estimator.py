@@ -521,7 +521,8 @@ class Estimator:
                 from .preprocessing import touchdowns_at_ankle_minima
 
                 # the first pass shows where each foot came down; the second holds it to the floor there
-                pre.foot_touchdown = touchdowns_at_ankle_minima(states[:, [5, 8]], pre.foot_stationary,
+                ankle_z = [POS[side].start + 2 for side in SIDES]  # the state's ankle heights
+                pre.foot_touchdown = touchdowns_at_ankle_minima(states[:, ankle_z], pre.foot_stationary,
                                                                 trial.sampling_rate_hz)
                 kf = build_filter(self.settings, prepared.start, trial.sampling_rate_hz, trial.distance_sigma_m)
                 # causal_state stays the first pass's forward filter: the second's uses the smoothed touch-downs

@@ -51,7 +51,7 @@ the same way, like the impacts a shank sensor records). Their ranges are our ass
 taken from a source: 2.6-3.2 steps/s for running, 2.0-2.8 hops/s with 25-40 %
 of each hop in flight, knee flexion at most about 50-65 deg in hops. They were
 added because a real recording (the iSen export of ``benchmarks/isen_agreement.py``)
-ends with hops; that recording set none of their numbers.
+ends with forefoot running on the spot; that recording set none of their numbers.
 """
 
 from __future__ import annotations
@@ -952,7 +952,7 @@ MOVEMENTS: dict[str, Callable[[float, float, np.random.Generator], Plan]] = {
     "hop-in-place": lambda d, fs, rng: _on_the_spot(d, fs, rng, "hop_in_place"),
 }
 """The paper's Table I movements (the first nine), then everyday movements, then forefoot running and
-hopping on the spot (exercise; the iSen recording of ``benchmarks/isen_agreement.py`` ends with hops)."""
+hopping on the spot (exercise; the iSen recording of ``benchmarks/isen_agreement.py`` ends with running on the spot)."""
 
 TABLE_I = ("walk", "figure-of-eight", "zig-zag", "5-minute-walk", "tug", "speedskater", "jog", "jumping-jacks",
            "high-knee-jog")
