@@ -214,7 +214,7 @@ def run_case(case: Case, configs: dict[str, dict]) -> list[dict]:
 
 
 # --------------------------------------------------------------------------- configurations
-BEFORE = {"mode": "causal", "step_gyro_max_rad_s": None, "step_acc_mean_max_m_s2": None, "gate_reacquire_samples": 0,
+BEFORE = {"mode": "causal", "step_gyro_max_rad_s": None, "step_acc_mean_max_m_s2": 0.0, "gate_reacquire_samples": 0,
           "angular_acceleration": "backward", "distance_model": "knee-angle", "zupt_gate_chi2": 0.0,
           "step_min_run_samples": 6, "sigma2_acc": 100.0, "step_speed_max_m_s": None,
           "scale_large_constraint_steps": False, "pelvis_height_prior_m2": 0.1}
@@ -263,31 +263,56 @@ ALTERNATIVES = {
 
 NO_FLOOR_GATE = {f"{mode} no floor gate": {"mode": mode, "floor_gate_m": 0.0} for mode in ("smoothed", "causal")}
 """The defaults with the paper's floor row at every stationary sample (floor_gate_m 0), suite and kept-aside."""
+CAUSAL_DETECTOR_MEAN = {"smoothed mean|u| < 2": {"step_acc_mean_max_m_s2": 2.0}}
+"""The smoothed defaults with the causal detector's mean |u_ankle| ceiling (the smoothed default before it was
+chosen on the grid), suite and kept-aside."""
+STEP_ACC_MEANS_M_S2 = (1.0, 1.25, 1.5, 1.75, 2.0)
+"""The detector's ceiling on a window's mean |u_ankle| in the grid, m/s² (the defaults:
+:data:`ckf_pin.estimator.SMOOTHED_STEP_ACC_MEAN_MAX_M_S2`, :data:`ckf_pin.estimator.STEP_ACC_MEAN_MAX_M_S2`)."""
+
+
+def versus_table(suite: list[dict], aside: list[dict], heading: str, other: dict[str, str],
+                 focus: str = "leg-raise-hold") -> list[str]:
+    """Knee br of the defaults / another configuration per mode, suite and kept-aside, and ``focus`` alone.
+
+    ``other`` maps a mode to the name of the configuration it is compared with (modes left out are not shown).
+    """
+    lines = [heading, f"{'':20s} {'suite':>15s} {'kept aside':>15s} {focus:>22s} {focus + ', kept aside':>26s}"]
+    for mode, alternative in other.items():
+        for algorithm in BOTH_ALGORITHMS:
+            cells = []
+            for part in (suite, aside):
+                for only in (None, focus):
+                    pair = []
+                    for cfg in (f"{mode} defaults", alternative):
+                        sel = _select(part, config=cfg, sigma_dist_m=0.1, condition="realistic", algorithm=algorithm)
+                        pair.append(suite_mean([r for r in sel if only is None or r["source"] == only],
+                                               "knee_flexion_br"))
+                    cells.append(f"{pair[0]:6.2f} / {pair[1]:6.2f}")
+            suite_all, suite_focus, aside_all, aside_focus = cells
+            lines.append(f"{mode + ' ' + algorithm:20s} {suite_all:>15s} {aside_all:>15s} {suite_focus:>22s} "
+                         f"{aside_focus:>26s}")
+    return lines
 
 
 def floor_gate_table(suite: list[dict], aside: list[dict]) -> list[str]:
     """Knee br with the floor gate (the defaults) and without it, suite and kept-aside, and the leg raises alone."""
     from ckf_pin.estimator import DEFAULT_FLOOR_GATE_M
 
-    lines = [f"\nFloor gate (realistic sensors, sigma_dist 0.1 m; knee flexion br, deg): the defaults (floor_gate_m "
-             f"{DEFAULT_FLOOR_GATE_M:g} m: no floor row for a still foot that far above the other still ankle) / "
-             "without it (0: the paper's floor row at every stationary sample)",
-             f"{'':20s} {'suite':>15s} {'kept aside':>15s} {'leg-raise-hold':>15s} {'kept-aside raise':>17s}"]
-    for mode in ("smoothed", "causal"):
-        for algorithm in BOTH_ALGORITHMS:
-            cells = []
-            for part in (suite, aside):
-                for only in (None, "leg-raise-hold"):
-                    pair = []
-                    for cfg in (f"{mode} defaults", f"{mode} no floor gate"):
-                        sel = _select(part, config=cfg, sigma_dist_m=0.1, condition="realistic", algorithm=algorithm)
-                        pair.append(suite_mean([r for r in sel if only is None or r["source"] == only],
-                                               "knee_flexion_br"))
-                    cells.append(f"{pair[0]:6.2f} / {pair[1]:6.2f}")
-            suite_all, suite_raise, aside_all, aside_raise = cells
-            lines.append(f"{mode + ' ' + algorithm:20s} {suite_all:>15s} {aside_all:>15s} {suite_raise:>15s} "
-                         f"{aside_raise:>17s}")
-    return lines
+    heading = (f"\nFloor gate (realistic sensors, sigma_dist 0.1 m; knee flexion br, deg): the defaults (floor_gate_m "
+               f"{DEFAULT_FLOOR_GATE_M:g} m: no floor row for a still foot that far above the other still ankle) / "
+               "without it (0: the paper's floor row at every stationary sample)")
+    return versus_table(suite, aside, heading, {mode: f"{mode} no floor gate" for mode in ("smoothed", "causal")})
+
+
+def detector_mean_table(suite: list[dict], aside: list[dict]) -> list[str]:
+    """Knee br of the smoothed defaults and of the smoothed defaults with the causal mean |u_ankle| ceiling."""
+    from ckf_pin.estimator import SMOOTHED_STEP_ACC_MEAN_MAX_M_S2, STEP_ACC_MEAN_MAX_M_S2
+
+    heading = (f"\nDetector mean |u_ankle| ceiling (realistic sensors, sigma_dist 0.1 m; knee flexion br, deg): the "
+               f"smoothed defaults ({SMOOTHED_STEP_ACC_MEAN_MAX_M_S2:g} m/s^2) / the causal ceiling "
+               f"({STEP_ACC_MEAN_MAX_M_S2:g} m/s^2, the smoothed default before)")
+    return versus_table(suite, aside, heading, {"smoothed": next(iter(CAUSAL_DETECTOR_MEAN))})
 
 
 def position_table(suite: list[dict], aside: list[dict]) -> list[str]:
@@ -333,7 +358,9 @@ def selection() -> dict[str, dict]:
     for causal CKF-3IMU, worse for smoothed CKF-3IMU, equal for CKF-3IMU+D). CKF-3IMU's (q, pelvis-z) is
     chosen per mode (:func:`ckf_3imu_choice`): smoothed at the grid's lowest point, with the touch-down pass
     on top; causal not at its lowest point (with it CKF-3IMU+D would lose to CKF-3IMU by more than 0.5 deg
-    on several movements, see CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2).
+    on several movements, see CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2). The detector's mean |u_ankle| ceiling
+    (:data:`STEP_ACC_MEANS_M_S2`) is chosen per mode: smoothed where both algorithms are lowest, causal where
+    CKF-3IMU is (see SMOOTHED_STEP_ACC_MEAN_MAX_M_S2 in ckf_pin/estimator.py).
     """
     out: dict[str, dict] = {}
     for mode in ("causal", "smoothed"):
@@ -351,7 +378,8 @@ def selection() -> dict[str, dict]:
                     "algorithms": ("ckf-3imu",)}
         for gyro in (1.5, 3.0):
             out[f"{mode} detector {gyro:g} rad/s"] = {"mode": mode, "step_gyro_max_rad_s": gyro}
-        out[f"{mode} + mean|u| < 2 m/s2"] = {"mode": mode, "step_acc_mean_max_m_s2": 2.0}
+        for mean in STEP_ACC_MEANS_M_S2:  # a foot that accelerates steadily is not still
+            out[f"{mode} detector mean|u| < {mean:g} m/s2"] = {"mode": mode, "step_acc_mean_max_m_s2": mean}
         for window in (0.1, 0.15):  # the variance window (default 0.25 s): short stances of running
             out[f"{mode} detector window {window:g} s"] = {"mode": mode, "step_window_s": window}
         for run in (10, 15):  # the shortest kept stationary run (default 6 samples)
@@ -524,6 +552,7 @@ def report(rows: list[dict]) -> str:
                                 _select(aside, config=cfg, sigma_dist_m=0.1, condition="realistic",
                                         algorithm="ckf-3imu+d"))
     lines += floor_gate_table(suite, aside)
+    lines += detector_mean_table(suite, aside)
     lines += position_table(suite, aside)
     lines += targets(suite)
     if errors:
@@ -672,7 +701,7 @@ def gate_check() -> list[str]:
                            SimulationSettings(sigma_dist_m=0.0, imu_noise="none"))
     lines = ["\nGate case (5-minute-walk 60 s seed 0, sigma_dist 0, --imu-noise none; causal CKF-3IMU+D, "
              "knee flexion br):"]
-    old = {"step_gyro_max_rad_s": None, "step_acc_mean_max_m_s2": None}  # the detector that diverged there
+    old = {"step_gyro_max_rad_s": None, "step_acc_mean_max_m_s2": 0.0}  # the detector that diverged there
     for name, kw in (("old detector, gate (before)", {**old, "gate_reacquire_samples": 0}),
                      ("old detector, no gate", {**old, "gate_distances": False}),
                      ("old detector, gate + re-acquisition", old),
@@ -788,7 +817,7 @@ def run_case_for(case: Case, select: bool) -> list[dict]:
             configs = {name: kw for name, kw in configs.items() if kw["algorithms"]}
         return run_case(case, configs)
     if case.condition == "realistic" and case.sigma_dist_m == 0.1:
-        return run_case(case, {**ladder(), **grid_point(), **NO_FLOOR_GATE})
+        return run_case(case, {**ladder(), **grid_point(), **NO_FLOOR_GATE, **CAUSAL_DETECTOR_MEAN})
     if case.condition in POSITION_CONDITIONS:
         return run_case(case, {"smoothed defaults": {}, **({NO_STANCE_POSITIONS: {"shank_positions_from_stance": False}}
                                                           if POSITION_CONDITIONS[case.condition] is None else {})})

@@ -40,8 +40,14 @@ NOT_DEFAULT = {
     "no touch-down pass (touchdown_floor false)": ({"touchdown_floor": False},
                                                    "the pass is chosen on the hard suite (hard_selection.txt)"),
     "step_window_s 0.1 (default 0.25 s)": ({"step_window_s": 0.1},
-                                            'mixed on the hard suite (hard_selection.txt, "detector window")'),
+                                            'worse on the smoothed selection grid for both algorithms '
+                                            '(hard_selection.txt, "detector window")'),
     "step_window_s 0.15": ({"step_window_s": 0.15}, "the same"),
+    "step_acc_mean_max_m_s2 2 (the causal ceiling; the smoothed default before, 1.25 now)": (
+        {"step_acc_mean_max_m_s2": 2.0}, 'the hard suite and its kept-aside part prefer 1.25 when smoothing '
+        '(hard_selection.txt, "detector mean|u|"; hard.txt)'),
+    **{f"step_acc_mean_max_m_s2 {mean:g}": ({"step_acc_mean_max_m_s2": mean}, "the same")
+       for mean in (1.0, 1.5, 1.75)},
 }
 """Settings tried here that are not defaults: name -> (EstimatorSettings fields, why not)."""
 # The stated placement (segment_from_sensor, rows = segment x/y/z in sensor axes; the column map's
@@ -327,9 +333,10 @@ def format_results(res: dict, checks: dict, variants: dict[str, dict], others: d
     lines += deficit_table(res) + [""]
     if positions:
         lines += ["Where the shank sensors are assumed to sit (the recording states no position; the model's sensor",
-                  "frame is 80 % of the shank below the knee, and the stance phases place neither shank, see the",
-                  "notes): both shanks' position_m stated this far below the knee, 4 cm in front of the axis; chosen",
-                  "on nothing here, a sensitivity only. Knee flexion CC left / right (mean):"]
+                  "frame is 80 % of the shank below the knee; the main run places the shanks from their stance",
+                  "phases where those put them on the shank, see the notes): both shanks' position_m stated this",
+                  "far below the knee, 4 cm in front of the axis; chosen on nothing here, a sensitivity only. Knee",
+                  "flexion CC left / right (mean):"]
         for below, v in positions.items():
             knee = [v["rows"][f"{s}_knee_flexion"][2] for s in ("left", "right")]
             lines.append(f"  {100 * below:4.0f} cm: {knee[0]:.3f} / {knee[1]:.3f} ({np.mean(knee):.3f})")

@@ -80,6 +80,16 @@ DEFAULT_STEP_SPEED_MAX_M_S = 0.2
 """m/s: the stationary-foot speed veto, the reference's stationary speed (c3d.STATIONARY_SPEED_M_S). It removed
 the suite's last false detections (shuffle: a slow step, and a glide at 0.52 m/s, both with a smooth |u_ankle|)
 at equal recall (docs/results/hard.txt)."""
+STEP_ACC_MEAN_MAX_M_S2 = 2.0
+"""m/s²: the causal detector's ceiling on a window's mean |u_ankle| (a foot that accelerates steadily is not
+still; hard_selection.txt, "detector mean|u|": causal CKF-3IMU is best at 1.75 and 2, 13.50 / 13.51 deg, and
+1.25 costs it 0.12 deg)."""
+SMOOTHED_STEP_ACC_MEAN_MAX_M_S2 = 1.25
+"""m/s²: the smoothed detector's ceiling on a window's mean |u_ankle|. The selection grid (hard_selection.txt,
+"detector mean|u|", 1 to 2) is lowest at 1.25 for both algorithms at every sigma_dist, and the kept-aside part
+agrees (hard.txt). A raised leg that lowers slowly or a gliding foot keeps a smooth |u_ankle| that the variance
+test passes (the real iSen recording's held knee raise: a window mean of 1.84-1.92 m/s²; the suite's shuffle
+glides: 1.7-2.0)."""
 DEFAULT_DISTANCE_NOISE_FLOOR_M2 = 1e-4
 """m² per axis: the smallest noise of the "scaled" distance pseudo-measurement (exact distances get it)."""
 SMOOTHED_SIGMA2_ACC = 100.0
@@ -181,7 +191,8 @@ class EstimatorSettings:
         Ours: also require the shank's angular rate below this over the window
         (rad/s; None: off, and off with ``paper``; a swinging shank turns faster).
     step_acc_mean_max_m_s2 : float or None
-        Ours: also require the window's mean |u_ankle| below this (m/s²; None: off).
+        Ours: also require the window's mean |u_ankle| below this (m/s²; 0: off, and off with ``paper``;
+        None: :data:`SMOOTHED_STEP_ACC_MEAN_MAX_M_S2` smoothed, :data:`STEP_ACC_MEAN_MAX_M_S2` causal).
     step_speed_max_m_s : float or None
         Ours: refuse a flag while the ankle velocity integrated from u_ankle since the last quiet
         stationary sample is faster than this (m/s; None: off, and off with ``paper``; default the
@@ -230,7 +241,7 @@ class EstimatorSettings:
     step_window_s: float = field(default=0.25, metadata=bounds(0.0, 5.0, min_exclusive=True))
     step_variance_threshold: float = field(default=1.0, metadata=bounds(0.0, 1e6, min_exclusive=True))
     step_gyro_max_rad_s: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
-    step_acc_mean_max_m_s2: float | None = field(default=2.0, metadata=bounds(0.0, 100.0, min_exclusive=True))
+    step_acc_mean_max_m_s2: float | None = field(default=None, metadata=bounds(0.0, 100.0))
     step_speed_max_m_s: float | None = field(default=DEFAULT_STEP_SPEED_MAX_M_S,
                                              metadata=bounds(0.0, 100.0, min_exclusive=True))
     step_min_run_samples: int | None = field(default=None, metadata=bounds(1, 100000))
@@ -328,12 +339,14 @@ class EstimatorSettings:
         """The stationary-foot detector these settings mean."""
         gyro = self.step_gyro_max_rad_s
         acc = self.step_acc_mean_max_m_s2
+        if acc is None:
+            acc = SMOOTHED_STEP_ACC_MEAN_MAX_M_S2 if self.mode == "smoothed" else STEP_ACC_MEAN_MAX_M_S2
         speed = self.step_speed_max_m_s
         return StepDetection(window_s=self.step_window_s, variance_threshold=self.step_variance_threshold,
                              min_run_samples=(self.step_min_run_samples if self.step_min_run_samples is not None
                                               else DEFAULT_STEP_MIN_RUN_SAMPLES),
                              gyro_max_rad_s=math.inf if gyro is None or self.paper else gyro,
-                             acc_mean_max_m_s2=math.inf if acc is None or self.paper else acc,
+                             acc_mean_max_m_s2=math.inf if acc == 0.0 or self.paper else acc,
                              speed_max_m_s=math.inf if speed is None or self.paper else speed)
 
     @property

@@ -34,7 +34,7 @@ def _recorder():
 _RECORD = _recorder()
 CONFIGS = _RECORD.CONFIGS
 LEGACY = {"angular_acceleration": "backward", "mode": "causal", "step_gyro_max_rad_s": None,
-          "step_acc_mean_max_m_s2": None, "gate_reacquire_samples": 0, "sigma2_acc": 100.0,
+          "step_acc_mean_max_m_s2": 0.0, "gate_reacquire_samples": 0, "sigma2_acc": 100.0,
           "step_min_run_samples": 6, "step_speed_max_m_s": None, "scale_large_constraint_steps": False,
           "pelvis_height_prior_m2": 0.1, "floor_gate_m": 0.0}
 """Settings whose default changed since the recording (issues 10, 13), or may change (the pelvis-height prior,

@@ -92,3 +92,20 @@ def test_the_floor_gate_keeps_a_held_foot_in_the_air(raise_trial, mode):
 def test_bad_floor_gates_are_refused(value):
     with pytest.raises(InputError, match="floor_gate_m"):
         EstimatorSettings(floor_gate_m=value)
+
+
+def test_the_smoothed_mean_ceiling_keeps_a_slowly_moving_raised_foot_unflagged(realistic_trial):
+    """Seed 1's raises: with the causal ceiling (2 m/s²) the smoothed detector flags a foot that still moves
+    (its |u_ankle| smooth, under 2 m/s²), and the knee follows the clamp; the smoothed ceiling does not."""
+    trial, model = realistic_trial("leg-raise-hold", 20.0, seed=1)
+    rate = trial.sampling_rate_hz
+    moving = np.stack([np.linalg.norm(np.gradient(trial.reference.points_world[:, POINTS.index(f"{s}_ankle")],
+                                                  axis=0), axis=1) * rate > 0.05 for s in ("left", "right")], axis=1)
+    found = {}
+    for name, ceiling in (("smoothed", None), ("causal", 2.0)):
+        result = Estimator(EstimatorSettings(algorithm="ckf-3imu+d", step_acc_mean_max_m_s2=ceiling)).estimate(
+            trial, model)
+        rows = {r["joint"]: r for r in angle_metrics(result.pose, trial.reference) if r["side"] == "mean"}
+        found[name] = (int(np.sum(result.pose.foot_stationary & moving)), rows["knee_flexion"]["rmse_bias_removed_deg"])
+    assert found["causal"][0] >= 30 and found["smoothed"][0] <= 10
+    assert found["smoothed"][1] < found["causal"][1] - 1.0

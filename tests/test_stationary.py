@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ckf_pin.errors import InputError
 from ckf_pin.estimator import EstimatorSettings
 from ckf_pin.preprocessing import StreamingStationaryDetector, detect_stationary
 
@@ -25,7 +26,8 @@ def _glides(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 def test_the_speed_veto_refuses_a_smooth_glide_and_keeps_the_standing_foot():
     acc, speed = _glides()
-    detection = EstimatorSettings().step_detection()
+    # the causal ceiling on the window's mean |u_ankle| (2 m/s²) lets the 1.8 m/s² glide through; the veto does not
+    detection = EstimatorSettings(mode="causal").step_detection()
     assert detection.speed_max_m_s == 0.2
     vetoed = detect_stationary(acc, RATE_HZ, np.zeros_like(acc), detection)
     plain = detect_stationary(acc, RATE_HZ, np.zeros_like(acc), detection._replace(speed_max_m_s=np.inf))
@@ -51,3 +53,39 @@ def test_the_streaming_detector_gives_the_whole_trial_flags_with_the_veto():
     # the veto needs the vector; a stream without it is refused rather than silently unvetoed
     with pytest.raises(ValueError, match="speed_max_m_s"):
         StreamingStationaryDetector(RATE_HZ, detection).push(1.0, 0.0)
+
+
+def test_the_mean_ceiling_is_the_modes_own_and_zero_turns_it_off():
+    from ckf_pin.estimator import SMOOTHED_STEP_ACC_MEAN_MAX_M_S2, STEP_ACC_MEAN_MAX_M_S2
+
+    assert SMOOTHED_STEP_ACC_MEAN_MAX_M_S2 < STEP_ACC_MEAN_MAX_M_S2
+    smoothed = EstimatorSettings()
+    assert smoothed.step_detection().acc_mean_max_m_s2 == SMOOTHED_STEP_ACC_MEAN_MAX_M_S2
+    assert smoothed.causal().step_detection().acc_mean_max_m_s2 == STEP_ACC_MEAN_MAX_M_S2
+    assert EstimatorSettings(mode="causal").step_detection().acc_mean_max_m_s2 == STEP_ACC_MEAN_MAX_M_S2
+    for mode in ("smoothed", "causal"):
+        assert EstimatorSettings(mode=mode, step_acc_mean_max_m_s2=1.6).step_detection().acc_mean_max_m_s2 == 1.6
+        assert EstimatorSettings(mode=mode, step_acc_mean_max_m_s2=0.0).step_detection().acc_mean_max_m_s2 == np.inf
+        assert EstimatorSettings(mode=mode, paper=True).step_detection().acc_mean_max_m_s2 == np.inf
+    with pytest.raises(InputError, match="step_acc_mean_max_m_s2"):
+        EstimatorSettings(step_acc_mean_max_m_s2=-1.0)
+
+
+def test_the_smoothed_ceiling_refuses_a_foot_that_accelerates_steadily():
+    """A raised foot swaying on a slow circle: |u_ankle| a steady 1.6 m/s² (no variance), so only the mean test
+    can tell it from a standing foot; the veto is left out to test the ceiling alone."""
+    t = np.arange(0.0, 3.0, 1.0 / RATE_HZ)
+    sway = (t >= 1.0) & (t < 2.5)
+    w = 2.0 * np.pi * 0.5
+    acc = np.zeros((len(t), 3))
+    acc[sway, 0], acc[sway, 1] = 1.6 * np.cos(w * t[sway]), 1.6 * np.sin(w * t[sway])
+    acc += np.random.default_rng(3).normal(0.0, 0.05, acc.shape)
+    gyr = np.zeros_like(acc)
+    flags = {}
+    for mode in ("smoothed", "causal"):
+        detection = EstimatorSettings(mode=mode).step_detection()._replace(speed_max_m_s=np.inf)
+        flags[mode] = detect_stationary(acc, RATE_HZ, gyr, detection)
+    inside = (t >= 1.2) & (t < 2.3)  # away from the window's reach into the standing parts
+    assert np.all(flags["causal"][inside]) and not np.any(flags["smoothed"][inside])
+    standing = (t < 0.8) | (t > 2.7)
+    assert np.all(flags["smoothed"][standing]) and np.all(flags["causal"][standing])
