@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ckf_pin.estimator import STEP_ACC_MEAN_MAX_M_S2
+
 REPO = Path(__file__).resolve().parents[1]
 MOVING_SPEED_M_S = 0.3
 """An ankle faster than this is moving: a stationary flag there is a false positive."""
@@ -263,7 +265,7 @@ ALTERNATIVES = {
 
 NO_FLOOR_GATE = {f"{mode} no floor gate": {"mode": mode, "floor_gate_m": 0.0} for mode in ("smoothed", "causal")}
 """The defaults with the paper's floor row at every stationary sample (floor_gate_m 0), suite and kept-aside."""
-CAUSAL_DETECTOR_MEAN = {"smoothed mean|u| < 2": {"step_acc_mean_max_m_s2": 2.0}}
+CAUSAL_DETECTOR_MEAN = {"smoothed, the causal mean|u| ceiling": {"step_acc_mean_max_m_s2": STEP_ACC_MEAN_MAX_M_S2}}
 """The smoothed defaults with the causal detector's mean |u_ankle| ceiling (the smoothed default before it was
 chosen on the grid), suite and kept-aside."""
 STEP_ACC_MEANS_M_S2 = (1.0, 1.25, 1.5, 1.75, 2.0)
@@ -359,8 +361,8 @@ def selection() -> dict[str, dict]:
     chosen per mode (:func:`ckf_3imu_choice`): smoothed at the grid's lowest point, with the touch-down pass
     on top; causal not at its lowest point (with it CKF-3IMU+D would lose to CKF-3IMU by more than 0.5 deg
     on several movements, see CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2). The detector's mean |u_ankle| ceiling
-    (:data:`STEP_ACC_MEANS_M_S2`) is chosen per mode: smoothed where both algorithms are lowest, causal where
-    CKF-3IMU is (see SMOOTHED_STEP_ACC_MEAN_MAX_M_S2 in ckf_pin/estimator.py).
+    (:data:`STEP_ACC_MEANS_M_S2`) is chosen per mode: smoothed where both algorithms are lowest; causal keeps
+    2 m/s², where CKF-3IMU ties with 1.75 (see STEP_ACC_MEAN_MAX_M_S2 in ckf_pin/estimator.py).
     """
     out: dict[str, dict] = {}
     for mode in ("causal", "smoothed"):

@@ -46,7 +46,8 @@ NOT_DEFAULT = {
     "step_acc_mean_max_m_s2 2 (the causal ceiling; the smoothed default before, 1.25 now)": (
         {"step_acc_mean_max_m_s2": 2.0}, 'the hard suite and its kept-aside part prefer 1.25 when smoothing '
         '(hard_selection.txt, "detector mean|u|"; hard.txt)'),
-    **{f"step_acc_mean_max_m_s2 {mean:g}": ({"step_acc_mean_max_m_s2": mean}, "the same")
+    **{f"step_acc_mean_max_m_s2 {mean:g}": ({"step_acc_mean_max_m_s2": mean}, "the smoothed selection grid is "
+                                                                               'lowest at 1.25 (hard_selection.txt)')
        for mean in (1.0, 1.5, 1.75)},
 }
 """Settings tried here that are not defaults: name -> (EstimatorSettings fields, why not)."""
@@ -281,8 +282,56 @@ def deficit_table(res: dict, seconds: float = 6.0) -> list[str]:
     return lines
 
 
+QUIET_STANDING_S = 7.0
+"""s of quiet standing at the start of the recording (gyro < 1 deg/s, vendor angles ~0)."""
+CAUSAL_CEILING = next(name for name in NOT_DEFAULT if name.startswith("step_acc_mean_max_m_s2 2 "))
+
+
+def detector_table(data_dir: Path, res: dict, ceiling_run: dict) -> list[str]:
+    """The stationary-foot detector on this recording: the window mean of |u_ankle| where the main run flags a
+    foot (the smoothed ceiling), the flags the causal ceiling adds, and how often the speed veto can reset."""
+    from ckf_pin.estimator import EstimatorSettings, prepare_trial
+    from ckf_pin.model import SubjectModel
+    from ckf_pin.preprocessing import QUIET_ACC_MEAN_M_S2, step_half_window
+    from ckf_pin.trial import read_trial
+
+    settings = EstimatorSettings(algorithm="ckf-3imu", init="standing")
+    trial = read_trial(data_dir / "isen_trial")
+    pre = prepare_trial(trial, SubjectModel.from_urdf(data_dir / "subject.urdf"), settings).pre
+    rate, t = trial.sampling_rate_hz, res["time_s"]
+    half = step_half_window(rate, settings.step_window_s)
+    detection = settings.step_detection()
+    lines = [f"Detector (the main run's pre-processing; window mean of |u_ankle| over the detector's centred "
+             f"{settings.step_window_s:g} s, m/s^2),",
+             f"smoothed ceiling {detection.acc_mean_max_m_s2:g}, causal {ceiling_run['settings_mean']:g}; "
+             f"left / right:"]
+    for j, side in enumerate(("left", "right")):
+        norm = np.linalg.norm(pre.free_acceleration[:, 3 + 3 * j:6 + 3 * j], axis=1)
+        csum = np.concatenate([[0.0], np.cumsum(norm)])
+        lo, hi = np.maximum(np.arange(len(norm)) - half, 0), np.minimum(np.arange(len(norm)) + half + 1, len(norm))
+        mean = (csum[hi] - csum[lo]) / (hi - lo)
+        quiet, later = t < QUIET_STANDING_S, (t >= QUIET_STANDING_S) & res["flags"][:, j]
+        added = ceiling_run["flags"][:, j] & ~res["flags"][:, j]
+        spans = _spans(t, added)
+        lines += [f"  {side}: quiet standing (first {QUIET_STANDING_S:g} s) median {np.median(mean[quiet]):.2f}; "
+                  f"flagged after it median {np.median(mean[later]):.2f}, 90th percentile "
+                  f"{np.percentile(mean[later], 90):.2f}; below the speed veto's reset level "
+                  f"({QUIET_ACC_MEAN_M_S2:g}) {100 * np.mean(mean[later] < QUIET_ACC_MEAN_M_S2):.0f} % of them",
+                  f"    flagged only with the causal ceiling: {int(added.sum())} samples"
+                  + (f", window means {mean[added].min():.2f}-{mean[added].max():.2f}, at "
+                     + ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in spans) if added.any() else "")]
+    return lines
+
+
+def _spans(t: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
+    """(first, last) times of each run of True in mask."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [(float(t[a]), float(t[b - 1])) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
 def format_results(res: dict, checks: dict, variants: dict[str, dict], others: dict[str, dict],
-                   causal: dict[str, dict] | None = None, positions: dict[float, dict] | None = None) -> str:
+                   causal: dict[str, dict] | None = None, positions: dict[float, dict] | None = None,
+                   detector: list[str] | None = None) -> str:
     """The text of docs/results/isen.txt (``res``: the main run, the standing start's own mountings)."""
     trial, report = res["trial"], res["report"]
     acc = {k: float(np.median(np.linalg.norm(v.acc[: int(trial.sampling_rate_hz)], axis=1)))
@@ -331,6 +380,8 @@ def format_results(res: dict, checks: dict, variants: dict[str, dict], others: d
     lines += ["The main run's notes:"] + [f"  {n}" for n in res["notes"]] + [""]
     lines += window_table(res) + [""]
     lines += deficit_table(res) + [""]
+    if detector:
+        lines += detector + [""]
     if positions:
         lines += ["Where the shank sensors are assumed to sit (the recording states no position; the model's sensor",
                   "frame is 80 % of the shank below the knee; the main run places the shanks from their stance",
@@ -380,7 +431,9 @@ def main(argv: list[str] | None = None) -> int:
     causal = {"no mounting stated (the model's heading)": run(data, mounting="none", settings={"mode": "causal"}),
               "the mountings of calibrate-sensors": run(data, mounting="calibrated", settings={"mode": "causal"})}
     positions = {below: run(data, mounting="none", shank_below_knee_m=below) for below in SHANK_BELOW_KNEE_M}
-    text = format_results(main_run, checks, variants, others, causal, positions)
+    ceiling_run = {**others[CAUSAL_CEILING], "settings_mean": NOT_DEFAULT[CAUSAL_CEILING][0]["step_acc_mean_max_m_s2"]}
+    text = format_results(main_run, checks, variants, others, causal, positions,
+                          detector_table(data, main_run, ceiling_run))
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(text)
     print(text, end="")

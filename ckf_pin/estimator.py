@@ -86,10 +86,10 @@ still; hard_selection.txt, "detector mean|u|": causal CKF-3IMU is best at 1.75 a
 1.25 costs it 0.12 deg)."""
 SMOOTHED_STEP_ACC_MEAN_MAX_M_S2 = 1.25
 """m/s²: the smoothed detector's ceiling on a window's mean |u_ankle|. The selection grid (hard_selection.txt,
-"detector mean|u|", 1 to 2) is lowest at 1.25 for both algorithms at every sigma_dist, and the kept-aside part
-agrees (hard.txt). A raised leg that lowers slowly or a gliding foot keeps a smooth |u_ankle| that the variance
-test passes (the real iSen recording's held knee raise: a window mean of 1.84-1.92 m/s²; the suite's shuffle
-glides: 1.7-2.0)."""
+"detector mean|u|", 1 to 2) is lowest at 1.25 for both algorithms at every sigma_dist (at 0.02 m CKF-3IMU+D ties
+with 1), and the kept-aside part agrees (hard.txt). A raised leg that lowers slowly or a gliding foot keeps a
+smooth |u_ankle| that the variance test passes (the real iSen recording's held knee raise, isen.txt "Detector";
+the suite's shuffle glides: 1.7-2.0). Before this default, None meant off; 0 means off now."""
 DEFAULT_DISTANCE_NOISE_FLOOR_M2 = 1e-4
 """m² per axis: the smallest noise of the "scaled" distance pseudo-measurement (exact distances get it)."""
 SMOOTHED_SIGMA2_ACC = 100.0
@@ -102,8 +102,8 @@ PAPER_PELVIS_HEIGHT_PRIOR_M2 = 0.1
 """m²: the paper's noise of CKF-3IMU's "pelvis Z = initial height" row (spec 4)."""
 CKF_3IMU_PELVIS_HEIGHT_PRIOR_M2 = PAPER_PELVIS_HEIGHT_PRIOR_M2
 """m²: causal CKF-3IMU's noise of that row, the paper's. The selection grid's joint (q, pelvis-z) table
-(hard_selection.txt) is lowest at :data:`CKF_3IMU_GRID_LOWEST_POINT` for causal runs too (suite mean 13.48 ->
-9.77 deg bias-removed), but with it causal CKF-3IMU+D at 0.1 m would be more than 0.5 deg worse than CKF-3IMU on
+(hard_selection.txt) is lowest at :data:`CKF_3IMU_GRID_LOWEST_POINT` for causal runs too (suite mean 13.51 ->
+9.91 deg bias-removed), but with it causal CKF-3IMU+D at 0.1 m would be more than 0.5 deg worse than CKF-3IMU on
 7 movements (issue 10's target), so the causal filter keeps the paper's prior."""
 CKF_3IMU_GRID_LOWEST_POINT = {"sigma2_acc": 1e4, "pelvis_height_prior_m2": 100.0}
 """The selection grid's lowest CKF-3IMU point (hard_selection.txt): smoothed CKF-3IMU's defaults

@@ -86,7 +86,7 @@ PREVIOUS_SMOOTHED_CKF_3IMU = {"sigma2_acc": 300.0, "pelvis_height_prior_m2": 0.1
 
 def test_smoothed_ckf_3imu_defaults_on_the_real_trial(results, example_trial, example_model):
     # the selection grid's lowest CKF-3IMU point (CKF_3IMU_GRID_LOWEST_POINT) is the smoothed default; measured on
-    # the bundled walk: knee br 1.63 deg (1.66 without the touch-down pass, which finds no touch-down to add on a
+    # the bundled walk: knee br 1.64 deg (1.67 without the touch-down pass, which finds no touch-down to add on a
     # walk whose every stance is flagged) against 5.81 with the previous settings
     previous = Estimator(EstimatorSettings(algorithm="ckf-3imu", **PREVIOUS_SMOOTHED_CKF_3IMU)).estimate(
         example_trial, example_model)
@@ -99,7 +99,7 @@ def test_smoothed_ckf_3imu_defaults_on_the_real_trial(results, example_trial, ex
     assert knee(default, "rmse_bias_removed_deg") < 0.5 * knee(before, "rmse_bias_removed_deg")
     assert knee(default, "rmse_deg") < 0.5 * knee(before, "rmse_deg")
     # the accelerations still carry it (no gait prior): with every sensor's free acceleration zeroed
-    # (it reads gravity only) the knee error is much larger (measured 12.47 deg against 1.66 without the pass)
+    # (it reads gravity only) the knee error is much larger (measured 12.44 deg against 1.67 without the pass)
     blind = deepcopy(example_trial)
     for rec in blind.sensors.values():
         rec.acc = np.einsum("nji,j->ni", quat_wxyz_to_matrix(rec.quat_wxyz), -GRAVITY_WORLD)

@@ -41,7 +41,8 @@ def test_the_speed_veto_refuses_a_smooth_glide_and_keeps_the_standing_foot():
 
 def test_the_streaming_detector_gives_the_whole_trial_flags_with_the_veto():
     acc, _ = _glides(seed=1)
-    detection = EstimatorSettings().step_detection()
+    # a stream is causal, and the causal ceiling lets the glide through to the veto
+    detection = EstimatorSettings(mode="causal").step_detection()
     gyr = np.abs(np.random.default_rng(2).normal(0.0, 0.3, len(acc)))
     whole = detect_stationary(acc, RATE_HZ, np.c_[gyr, np.zeros((len(acc), 2))], detection)
     stream = StreamingStationaryDetector(RATE_HZ, detection)
@@ -50,6 +51,9 @@ def test_the_streaming_detector_gives_the_whole_trial_flags_with_the_veto():
         flags += stream.push(float(np.linalg.norm(acc[k])), float(gyr[k]), acc[k])
     flags += stream.finish()
     np.testing.assert_array_equal(np.array(flags), whole)
+    unvetoed = detect_stationary(acc, RATE_HZ, np.c_[gyr, np.zeros((len(acc), 2))],
+                                 detection._replace(speed_max_m_s=np.inf))
+    assert np.sum(unvetoed & ~whole) > 50  # the veto is what tells the glides apart here
     # the veto needs the vector; a stream without it is refused rather than silently unvetoed
     with pytest.raises(ValueError, match="speed_max_m_s"):
         StreamingStationaryDetector(RATE_HZ, detection).push(1.0, 0.0)
