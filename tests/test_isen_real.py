@@ -51,9 +51,9 @@ def test_isen_import_is_plausible_and_agrees_with_vendor(isen):
     for side in ("left", "right"):
         rmse, _, cc = res["pitch"][side]
         assert cc > 0.97 and rmse < 5.0, (side, res["pitch"])
-    # measured knee CC 0.904 / 0.857, hip 0.816 / 0.674; the target 0.9 (mean) is not quite reached
+    # issue 13's target: knee flexion CC >= 0.9 (mean of the legs; measured 0.918 / 0.905, hip 0.869 / 0.806)
     knee = [res["rows"][f"{side}_knee_flexion"] for side in ("left", "right")]
-    assert min(k[2] for k in knee) > 0.84 and np.mean([k[2] for k in knee]) > 0.86, knee
-    assert max(k[1] for k in knee) < 20.0, knee  # bias-removed RMSE, deg (measured 15.7 / 17.5)
+    assert min(k[2] for k in knee) > 0.88 and np.mean([k[2] for k in knee]) >= 0.9, knee
+    assert max(k[1] for k in knee) < 16.0, knee  # bias-removed RMSE, deg (measured 11.1 / 13.6)
     hip = [res["rows"][f"{side}_hip_flexion"][2] for side in ("left", "right")]
-    assert min(hip) > 0.65, hip
+    assert min(hip) > 0.75, hip
