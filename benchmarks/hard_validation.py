@@ -85,7 +85,8 @@ class Case:
     source: str  # movement name, or "real:<name>"
     seed: int
     sigma_dist_m: float
-    condition: str  # "realistic", "ideal", or one of POSITION_CONDITIONS (realistic sensors, positions misstated)
+    condition: str  # "realistic", "ideal", one of POSITION_CONDITIONS (realistic sensors, positions misstated),
+    # or WOBBLE_CONDITION
 
     @property
     def kept_aside(self) -> bool:
@@ -95,6 +96,12 @@ class Case:
 POSITION_CONDITIONS = {"positions 3 cm off": 0.03, "positions unstated": None}
 """Realistic sensors whose trial states each sensor's position (``position_m``) with this error (standard deviation
 per axis, m), or not at all (None): the suite otherwise states the true positions."""
+WOBBLE_CONDITION = "shank wobble"
+"""Realistic sensors whose shank accelerometers also read a soft-tissue wobble (SimulationSettings
+``shank_wobble_m_s2``): a robustness condition, reported beside the suite and never used to choose a setting."""
+SHANK_WOBBLE_M_S2 = 0.45
+"""m/s² per axis: the wobble that gives the true stance windows the real iSen shanks' level of mean |u_ankle|
+(0.72-0.76 against 0.70-0.73 m/s², ckf_pin/simulate.py)."""
 NO_STANCE_POSITIONS = "smoothed, model's sensor frames"
 """The smoothed defaults without the shank positions from the stance phases (the "positions unstated" trials)."""
 
@@ -154,7 +161,8 @@ def make_trial(case: Case):
     if case.condition == "ideal":
         sim = SimulationSettings(sigma_dist_m=case.sigma_dist_m, imu_noise="none", seed=case.seed)
     else:
-        sim = SimulationSettings(sigma_dist_m=case.sigma_dist_m, seed=case.seed, **realistic_sensors())
+        wobble = {"shank_wobble_m_s2": SHANK_WOBBLE_M_S2} if case.condition == WOBBLE_CONDITION else {}
+        sim = SimulationSettings(sigma_dist_m=case.sigma_dist_m, seed=case.seed, **realistic_sensors(), **wobble)
     trial = simulate_trial(time_s, rate, reference, model, sim, name=case.source, movement=case.source)
     if case.condition in POSITION_CONDITIONS:
         error_m = POSITION_CONDITIONS[case.condition]
@@ -266,6 +274,8 @@ ALTERNATIVES = {
 NO_FLOOR_GATE = {f"{mode} no floor gate": {"mode": mode, "floor_gate_m": 0.0} for mode in ("smoothed", "causal")}
 """The defaults with the paper's floor row at every stationary sample (floor_gate_m 0), suite and kept-aside."""
 CAUSAL_DETECTOR_MEAN = {"smoothed, the causal mean|u| ceiling": {"step_acc_mean_max_m_s2": STEP_ACC_MEAN_MAX_M_S2}}
+CAUSAL_LOWER_CEILING = {"causal, mean|u| < 1.5 m/s2": {"mode": "causal", "step_acc_mean_max_m_s2": 1.5}}
+"""A lower causal ceiling, run with and without the shank wobble (:func:`wobble_table`; the grid has it too)."""
 """The smoothed defaults with the causal detector's mean |u_ankle| ceiling (the smoothed default before it was
 chosen on the grid), suite and kept-aside."""
 STEP_ACC_MEANS_M_S2 = (1.0, 1.25, 1.5, 1.75, 2.0)
@@ -315,6 +325,31 @@ def detector_mean_table(suite: list[dict], aside: list[dict]) -> list[str]:
                f"smoothed defaults ({SMOOTHED_STEP_ACC_MEAN_MAX_M_S2:g} m/s^2) / the causal ceiling "
                f"({STEP_ACC_MEAN_MAX_M_S2:g} m/s^2, the smoothed default before)")
     return versus_table(suite, aside, heading, {"smoothed": next(iter(CAUSAL_DETECTOR_MEAN))})
+
+
+def wobble_table(suite: list[dict], aside: list[dict]) -> list[str]:
+    """The detector's configurations with realistic sensors and with the shank wobble: knee br, recall, FP."""
+    configs = ("smoothed defaults", next(iter(CAUSAL_DETECTOR_MEAN)), "causal defaults",
+               next(iter(CAUSAL_LOWER_CEILING)))
+    lines = [f"\nShank wobble (robustness, never used to choose: realistic sensors plus a {SHANK_WOBBLE_M_S2:g} m/s^2 "
+             "2-20 Hz random acceleration on the shank sensors, the real iSen shanks' stance level; sigma_dist 0.1 m): "
+             "realistic / with the wobble",
+             f"{'':48s} {'suite knee br':>15s} {'kept aside':>15s} {'recall':>11s} {'FP/trial':>11s}"]
+    for cfg in configs:
+        for algorithm in BOTH_ALGORITHMS:
+            cells = []
+            for part, key in ((suite, "knee_flexion_br"), (aside, "knee_flexion_br"), (suite, "recall"),
+                              (suite, "false_positive_samples")):
+                pair = []
+                for condition in ("realistic", WOBBLE_CONDITION):
+                    sel = _select(part, config=cfg, sigma_dist_m=0.1, condition=condition, algorithm=algorithm)
+                    pair.append(suite_mean(sel, key) if key != "false_positive_samples"
+                                else float(np.mean([r.get(key, 0) for r in sel])) if sel else np.nan)
+                digits = 2 if key != "false_positive_samples" else 1
+                cells.append(f"{pair[0]:.{digits}f} / {pair[1]:.{digits}f}")
+            lines.append(f"{cfg + ' ' + algorithm:48s} {cells[0]:>15s} {cells[1]:>15s} {cells[2]:>11s} "
+                         f"{cells[3]:>11s}")
+    return lines
 
 
 def position_table(suite: list[dict], aside: list[dict]) -> list[str]:
@@ -412,6 +447,8 @@ def cases(quick: bool, sigmas: tuple[float, ...] = SIGMAS, aside: bool = True) -
         out += [Case(m, 0, 0.0, "ideal") for m in movements if m in ("walk", "5-minute-walk", "walk-and-stand")]
         out += [Case(f"real:{r}", 0, 0.0, "ideal") for r in _real_sources()]
         out += [Case(m, s, 0.1, cond) for cond in POSITION_CONDITIONS for m in movements for s in seeds]
+        out += [Case(m, s, 0.1, WOBBLE_CONDITION) for m in movements for s in seeds]
+        out += [Case(f"real:{r}", s, 0.1, WOBBLE_CONDITION) for r in _real_sources() for s in seeds]
         out += [Case(f"real:treadmill{RIGID_SUFFIX}", 0, 0.0, "ideal")]
     return out
 
@@ -555,6 +592,7 @@ def report(rows: list[dict]) -> str:
                                         algorithm="ckf-3imu+d"))
     lines += floor_gate_table(suite, aside)
     lines += detector_mean_table(suite, aside)
+    lines += wobble_table(suite, aside)
     lines += position_table(suite, aside)
     lines += targets(suite)
     if errors:
@@ -819,7 +857,11 @@ def run_case_for(case: Case, select: bool) -> list[dict]:
             configs = {name: kw for name, kw in configs.items() if kw["algorithms"]}
         return run_case(case, configs)
     if case.condition == "realistic" and case.sigma_dist_m == 0.1:
-        return run_case(case, {**ladder(), **grid_point(), **NO_FLOOR_GATE, **CAUSAL_DETECTOR_MEAN})
+        return run_case(case, {**ladder(), **grid_point(), **NO_FLOOR_GATE, **CAUSAL_DETECTOR_MEAN,
+                               **CAUSAL_LOWER_CEILING})
+    if case.condition == WOBBLE_CONDITION:
+        return run_case(case, {"smoothed defaults": {}, **CAUSAL_DETECTOR_MEAN, "causal defaults": {"mode": "causal"},
+                               **CAUSAL_LOWER_CEILING})
     if case.condition in POSITION_CONDITIONS:
         return run_case(case, {"smoothed defaults": {}, **({NO_STANCE_POSITIONS: {"shank_positions_from_stance": False}}
                                                           if POSITION_CONDITIONS[case.condition] is None else {})})

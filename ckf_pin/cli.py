@@ -330,6 +330,9 @@ def _simulate_parser(p: argparse.ArgumentParser) -> None:
                         "40-70%% down) and random mountings, stated in trial.toml")
     p.add_argument("--misalignment-deg", type=_non_negative, default=0.0,
                    help="random mounting error per sensor, not stated in the trial (it must be calibrated)")
+    p.add_argument("--shank-wobble", type=_non_negative, default=0.0, metavar="M_S2",
+                   help="std per axis of a 2-20 Hz random acceleration the shank sensors read (soft-tissue "
+                        "wobble), m/s^2; 0.45 gives the real iSen shanks' stance level; 0 (default): none")
     p.add_argument("--distance-between", default="joints", choices=["joints", "sensors"])
     p.add_argument("--dropouts", type=_fraction, default=0.0, metavar="FRACTION")
     p.add_argument("--outliers", type=_fraction, default=0.0, metavar="FRACTION")
@@ -379,7 +382,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
                          f"frequency, {nyquist:g} Hz (0: no low-pass)")
     for option, value, most, unit in (("--gyro-bias-dps", args.gyro_bias_dps, 50.0, "deg/s"),
                                       ("--orientation-error-deg", args.orientation_error_deg, 30.0, "deg"),
-                                      ("--misalignment-deg", args.misalignment_deg, 90.0, "deg")):
+                                      ("--misalignment-deg", args.misalignment_deg, 90.0, "deg"),
+                                      ("--shank-wobble", args.shank_wobble, 20.0, "m/s^2")):
         if value is not None and value > most:
             raise InputError("command line", option, f"{value:g} {unit}; expected at most {most:g} {unit}")
     settings = SimulationSettings(sigma_dist_m=args.sigma_dist, imu_noise=args.imu_noise,
@@ -389,7 +393,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
                                   orientation_error_deg=args.orientation_error_deg,
                                   orientation_error_tau_s=args.orientation_error_tau,
                                   gyro_bias_dps=args.gyro_bias_dps, sensor_offsets=args.sensor_offsets,
-                                  seed=args.seed)
+                                  shank_wobble_m_s2=args.shank_wobble, seed=args.seed)
     sim = simulate_trial(trial.time_s, trial.sampling_rate_hz, trial.reference, model, settings,
                          name=trial.name, movement=trial.movement)
     sim.events = trial.events  # the gait events stay with the trial

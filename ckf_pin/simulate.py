@@ -35,6 +35,14 @@ that turning them on does not change the other signals of a seed):
   tilt; shank facing out of the surface (the azimuth) ±30°, ±10° of tilt. The
   trial states both (``position_m``, ``segment_from_sensor``), and the signals
   are simulated at that position and orientation (lever arms included).
+* ``shank_wobble_m_s2``: the shank sensors' accelerometers also read a band-limited
+  random acceleration (2-20 Hz, zero-phase 2nd-order Butterworth band-pass of white
+  noise, each axis scaled to this standard deviation), all the time: the wobble of a
+  strap on the shank's soft tissue and the muscle under it, which real shank IMUs
+  show even with the foot flat. With 0.45 m/s² the window mean of |u_ankle| over the
+  detector's 0.25 s in true stance is 0.72-0.76 m/s² (median; 0.10-0.13 without),
+  as on the real iSen recording's shanks (0.70-0.73, docs/results/isen.txt, "Detector").
+  Drawn from a generator of its own.
 """
 
 from __future__ import annotations
@@ -144,6 +152,9 @@ class SimulationSettings:
     sensor_offsets : bool
         Random sensor positions on the segment surfaces and random mountings,
         stated in the trial (see the module docstring); False: the model's sensor frames.
+    shank_wobble_m_s2 : float
+        Standard deviation per axis of a 2-20 Hz random acceleration that the shank
+        sensors read (soft-tissue wobble, see the module docstring), m/s²; 0: none.
     seed : int
     """
 
@@ -160,10 +171,11 @@ class SimulationSettings:
     orientation_error_tau_s: float = 20.0
     gyro_bias_dps: float | None = None
     sensor_offsets: bool = False
+    shank_wobble_m_s2: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("sigma_dist_m", "misalignment_deg", "cutoff_hz", "orientation_error_deg"):
+        for name in ("sigma_dist_m", "misalignment_deg", "cutoff_hz", "orientation_error_deg", "shank_wobble_m_s2"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not self.orientation_error_tau_s > 0:
@@ -256,6 +268,27 @@ def _random_rotations(rng: np.random.Generator, n: int, sigma_deg: float) -> np.
     return Rotation.from_rotvec(rng.normal(scale=np.deg2rad(sigma_deg), size=(n, 3))).as_matrix()
 
 
+WOBBLE_BAND_HZ = (2.0, 20.0)
+"""Band of the shank sensors' soft-tissue wobble (``shank_wobble_m_s2``), Hz."""
+
+
+def shank_wobble(rng: np.random.Generator, n: int, rate_hz: float) -> np.ndarray:
+    """Band-limited random acceleration of unit standard deviation per axis, shape (n, 3).
+
+    White noise through a zero-phase 2nd-order Butterworth band-pass over :data:`WOBBLE_BAND_HZ` (its upper edge
+    at most 0.4 x ``rate_hz``), each axis scaled to a standard deviation of 1.
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    low, high = WOBBLE_BAND_HZ[0], min(WOBBLE_BAND_HZ[1], 0.4 * rate_hz)
+    if n < 16 or not high > low:
+        raise ValueError(f"shank_wobble_m_s2 needs at least 16 samples and a rate above {low / 0.4:g} Hz "
+                         f"(got {n} samples at {rate_hz:g} Hz)")
+    sos = butter(2, [low, high], btype="band", fs=rate_hz, output="sos")
+    wobble = sosfiltfilt(sos, rng.normal(size=(n, 3)), axis=0)
+    return wobble / wobble.std(axis=0)
+
+
 def simulate_trial(time_s: np.ndarray, rate_hz: float, reference: Reference, model: SubjectModel,
                    settings: SimulationSettings = SimulationSettings(), name: str = "",
                    movement: str = "") -> Trial:
@@ -267,6 +300,7 @@ def simulate_trial(time_s: np.ndarray, rate_hz: float, reference: Reference, mod
     """
     rng = np.random.default_rng(settings.seed)
     extra = np.random.default_rng([settings.seed, 1])  # the realistic-sensor options draw from here only
+    wobble_rng = np.random.default_rng([settings.seed, 2])  # and the shank wobble from here
     noise = NOISE_MODELS[settings.imu_noise]
     gyr_bias_sigma = noise.gyr_bias_sigma if settings.gyro_bias_dps is None else np.deg2rad(settings.gyro_bias_dps)
     misalign = _random_rotations(rng, 3, settings.misalignment_deg)
@@ -297,6 +331,8 @@ def simulate_trial(time_s: np.ndarray, rate_hz: float, reference: Reference, mod
         acc = specific + acc_bias + rng.normal(scale=white_acc, size=(n, 3))
         gyr = omega + gyr_bias + rng.normal(scale=white_gyr, size=(n, 3))
         mag = mag + rng.normal(scale=noise.mag_noise, size=(n, 3))
+        if settings.shank_wobble_m_s2 > 0 and sensor != "pelvis":
+            acc = acc + settings.shank_wobble_m_s2 * shank_wobble(wobble_rng, n, rate_hz)
         quat = None
         if settings.orientation == "true":
             if settings.orientation_error_deg > 0:

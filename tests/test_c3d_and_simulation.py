@@ -266,6 +266,37 @@ def test_sensor_offsets_are_stated_and_simulated(walk_trial, template_model, tmp
         np.testing.assert_allclose(sim.distances_m[:, j], expected, atol=1e-9)
 
 
+def test_shank_wobble_is_band_limited_on_the_shanks_only_and_raises_the_stance_level(walk_trial, template_model):
+    from scipy.signal import welch
+
+    from ckf_pin.estimator import EstimatorSettings, prepare_trial
+    from ckf_pin.preprocessing import step_half_window
+
+    t, ref = walk_trial.time_s, walk_trial.reference
+    base = simulate_trial(t, 100.0, ref, template_model, SimulationSettings(seed=5))
+    wob = simulate_trial(t, 100.0, ref, template_model, SimulationSettings(seed=5, shank_wobble_m_s2=0.45))
+    for sensor in base.sensors:
+        np.testing.assert_array_equal(base.sensors[sensor].gyr, wob.sensors[sensor].gyr)
+        np.testing.assert_array_equal(base.sensors[sensor].quat_wxyz, wob.sensors[sensor].quat_wxyz)
+    np.testing.assert_array_equal(base.sensors["pelvis"].acc, wob.sensors["pelvis"].acc)
+    np.testing.assert_array_equal(base.distances_m, wob.distances_m)  # its own generator
+    for shank in ("left_shank", "right_shank"):
+        added = wob.sensors[shank].acc - base.sensors[shank].acc
+        np.testing.assert_allclose(added.std(axis=0), 0.45, rtol=1e-9)
+        f, power = welch(added[:, 0], fs=100.0, nperseg=256)
+        assert power[(f > 3) & (f < 15)].mean() > 20 * power[(f < 0.8) | (f > 35)].mean()  # 2-20 Hz
+    # the stationary windows' mean |u_ankle| rises from the suite's ~0.1 to the real shanks' ~0.7 m/s²
+    half = step_half_window(100.0, 0.25)
+    levels = []
+    for trial in (base, wob):
+        u = prepare_trial(trial, template_model, EstimatorSettings()).pre.free_acceleration[:, 3:6]
+        window = np.convolve(np.linalg.norm(u, axis=1), np.ones(2 * half + 1) / (2 * half + 1), mode="same")
+        levels.append(np.median(window[ref.foot_stationary[:, 0]]))
+    assert levels[0] < 0.3 and 0.55 < levels[1] < 0.95, levels
+    with pytest.raises(ValueError, match="shank_wobble_m_s2"):
+        SimulationSettings(shank_wobble_m_s2=-0.1)
+
+
 def test_simulate_cli_options(tmp_path, capsys, template_model):
     from ckf_pin.urdf import template_path
 
@@ -276,13 +307,14 @@ def test_simulate_cli_options(tmp_path, capsys, template_model):
     assert exc.value.code == 0
     text = capsys.readouterr().out
     for option in ("--orientation-error-deg", "--orientation-error-tau", "--gyro-bias-dps", "--sensor-offsets",
-                   "--cutoff-hz", "--misalignment-deg"):
+                   "--cutoff-hz", "--misalignment-deg", "--shank-wobble"):
         assert option in text
     out = tmp_path / "walk"
     assert main(["synth", "walk", "--model", str(template_path()), "--duration", "10", "-o", str(out)]) == 0
     for bad, option in ((["--orientation-error-deg", "-1"], "--orientation-error-deg"),
                         (["--gyro-bias-dps", "-0.1"], "--gyro-bias-dps"), (["--dropouts", "1.5"], "--dropouts"),
-                        (["--cutoff-hz", "nan"], "--cutoff-hz"), (["--sigma-dist", "-1"], "--sigma-dist")):
+                        (["--cutoff-hz", "nan"], "--cutoff-hz"), (["--sigma-dist", "-1"], "--sigma-dist"),
+                        (["--shank-wobble", "-0.2"], "--shank-wobble")):
         with pytest.raises(SystemExit) as exc:
             main(["simulate", str(out), *bad])
         assert exc.value.code == 2 and option in capsys.readouterr().err
