@@ -100,8 +100,8 @@ WOBBLE_CONDITION = "shank wobble"
 """Realistic sensors whose shank accelerometers also read a soft-tissue wobble (SimulationSettings
 ``shank_wobble_m_s2``): a robustness condition, reported beside the suite and never used to choose a setting."""
 SHANK_WOBBLE_M_S2 = 0.45
-"""m/s² per axis: the wobble that gives the true stance windows the real iSen shanks' level of mean |u_ankle|
-(0.72-0.76 against 0.70-0.73 m/s², ckf_pin/simulate.py)."""
+"""m/s² per axis: the wobble that gives the true stance windows about the real iSen shanks' level of mean
+|u_ankle| (:func:`wobble_level_check`; ckf_pin/simulate.py)."""
 NO_STANCE_POSITIONS = "smoothed, model's sensor frames"
 """The smoothed defaults without the shank positions from the stance phases (the "positions unstated" trials)."""
 
@@ -274,10 +274,10 @@ ALTERNATIVES = {
 NO_FLOOR_GATE = {f"{mode} no floor gate": {"mode": mode, "floor_gate_m": 0.0} for mode in ("smoothed", "causal")}
 """The defaults with the paper's floor row at every stationary sample (floor_gate_m 0), suite and kept-aside."""
 CAUSAL_DETECTOR_MEAN = {"smoothed, the causal mean|u| ceiling": {"step_acc_mean_max_m_s2": STEP_ACC_MEAN_MAX_M_S2}}
-CAUSAL_LOWER_CEILING = {"causal, mean|u| < 1.5 m/s2": {"mode": "causal", "step_acc_mean_max_m_s2": 1.5}}
-"""A lower causal ceiling, run with and without the shank wobble (:func:`wobble_table`; the grid has it too)."""
 """The smoothed defaults with the causal detector's mean |u_ankle| ceiling (the smoothed default before it was
 chosen on the grid), suite and kept-aside."""
+CAUSAL_LOWER_CEILING = {"causal, mean|u| < 1.5 m/s2": {"mode": "causal", "step_acc_mean_max_m_s2": 1.5}}
+"""A lower causal ceiling, run with and without the shank wobble (:func:`wobble_table`; the grid has it too)."""
 STEP_ACC_MEANS_M_S2 = (1.0, 1.25, 1.5, 1.75, 2.0)
 """The detector's ceiling on a window's mean |u_ankle| in the grid, m/s² (the defaults:
 :data:`ckf_pin.estimator.SMOOTHED_STEP_ACC_MEAN_MAX_M_S2`, :data:`ckf_pin.estimator.STEP_ACC_MEAN_MAX_M_S2`)."""
@@ -774,6 +774,34 @@ def floor_check() -> list[str]:
     return lines
 
 
+WOBBLE_LEVEL_MOVEMENTS = ("walk", "walk-and-stand", "side-steps", "shuffle", "turn-180", "leg-raise-hold")
+"""The movements whose stance level of mean |u_ankle| :func:`wobble_level_check` prints."""
+
+
+def wobble_level_check() -> list[str]:
+    """Median of the detector's window mean |u_ankle| over the true stance samples, without and with the wobble."""
+    from ckf_pin.estimator import EstimatorSettings, prepare_trial
+    from ckf_pin.preprocessing import step_half_window
+
+    settings = EstimatorSettings()
+    lines = [f"\nStance level (median of the detector's {settings.step_window_s:g}-s window mean of |u_ankle| over the "
+             "reference's stationary samples, m/s^2, seed 0, left / right): realistic sensors, then with the shank "
+             "wobble (the real iSen shanks: 0.73 / 0.70 over their flagged samples after the quiet standing, "
+             "isen.txt)"]
+    for movement in WOBBLE_LEVEL_MOVEMENTS:
+        cells = []
+        for condition in ("realistic", WOBBLE_CONDITION):
+            trial, model = make_trial(Case(movement, 0, 0.1, condition))
+            u = prepare_trial(trial, model, settings).pre.free_acceleration
+            half = step_half_window(trial.sampling_rate_hz, settings.step_window_s)
+            kernel = np.ones(2 * half + 1) / (2 * half + 1)
+            levels = [np.median(np.convolve(np.linalg.norm(u[:, 3 + 3 * j:6 + 3 * j], axis=1), kernel, mode="same")
+                                [trial.reference.foot_stationary[:, j]]) for j in (0, 1)]
+            cells.append(f"{levels[0]:.2f} / {levels[1]:.2f}")
+        lines.append(f"  {movement:16s} {cells[0]:>13s}   {cells[1]:>13s}")
+    return lines
+
+
 def rigidity_check() -> list[str]:
     """How far each reference is from a rigid chain, and the knee error exact distances then imply."""
     from ckf_pin.rigidity import format_rigidity, reference_rigidity
@@ -892,7 +920,8 @@ def main(argv: list[str] | None = None) -> int:
             f"ankle moves faster than {MOVING_SPEED_M_S} m/s (samples per trial); recall vs the reference's flags"]
     body = (selection_report(rows) if args.select
             else report(rows) + "\n" + "\n".join(gate_check()) + "\n" + "\n".join(floor_check())
-            + "\n" + "\n".join(rigidity_check()) + "\n" + "\n".join(hinge_check()))
+            + "\n" + "\n".join(rigidity_check()) + "\n" + "\n".join(hinge_check())
+            + "\n" + "\n".join(wobble_level_check()))
     text = "\n".join(head) + "\n" + body
     print(text)
     if args.output:

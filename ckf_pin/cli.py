@@ -332,7 +332,8 @@ def _simulate_parser(p: argparse.ArgumentParser) -> None:
                    help="random mounting error per sensor, not stated in the trial (it must be calibrated)")
     p.add_argument("--shank-wobble", type=_non_negative, default=0.0, metavar="M_S2",
                    help="std per axis of a 2-20 Hz random acceleration the shank sensors read (soft-tissue "
-                        "wobble), m/s^2; 0.45 gives the real iSen shanks' stance level; 0 (default): none")
+                        "wobble; the upper edge at most 0.4 x the rate), m/s^2; 0.45 gives about the real iSen "
+                        "shanks' stance level; 0 (default): none")
     p.add_argument("--distance-between", default="joints", choices=["joints", "sensors"])
     p.add_argument("--dropouts", type=_fraction, default=0.0, metavar="FRACTION")
     p.add_argument("--outliers", type=_fraction, default=0.0, metavar="FRACTION")
@@ -386,6 +387,9 @@ def _run_simulate(args: argparse.Namespace) -> int:
                                       ("--shank-wobble", args.shank_wobble, 20.0, "m/s^2")):
         if value is not None and value > most:
             raise InputError("command line", option, f"{value:g} {unit}; expected at most {most:g} {unit}")
+    if args.shank_wobble > 0 and (len(trial.time_s) < 16 or trial.sampling_rate_hz <= 5.0):
+        raise InputError("command line", "--shank-wobble", f"needs a trial of at least 16 samples at more than 5 Hz; "
+                         f"got {len(trial.time_s)} samples at {trial.sampling_rate_hz:g} Hz")
     settings = SimulationSettings(sigma_dist_m=args.sigma_dist, imu_noise=args.imu_noise,
                                   orientation=args.orientation, misalignment_deg=args.misalignment_deg,
                                   distance_between=args.distance_between, dropout_fraction=args.dropouts,

@@ -36,13 +36,15 @@ that turning them on does not change the other signals of a seed):
   trial states both (``position_m``, ``segment_from_sensor``), and the signals
   are simulated at that position and orientation (lever arms included).
 * ``shank_wobble_m_s2``: the shank sensors' accelerometers also read a band-limited
-  random acceleration (2-20 Hz, zero-phase 2nd-order Butterworth band-pass of white
-  noise, each axis scaled to this standard deviation), all the time: the wobble of a
-  strap on the shank's soft tissue and the muscle under it, which real shank IMUs
-  show even with the foot flat. With 0.45 m/s² the window mean of |u_ankle| over the
-  detector's 0.25 s in true stance is 0.72-0.76 m/s² (median; 0.10-0.13 without),
-  as on the real iSen recording's shanks (0.70-0.73, docs/results/isen.txt, "Detector").
-  Drawn from a generator of its own.
+  random acceleration (2-20 Hz, the upper edge at most 0.4 x the rate; zero-phase
+  2nd-order Butterworth band-pass of white noise, each axis scaled to this standard
+  deviation), all the time: the wobble of a strap on the shank's soft tissue and the
+  muscle under it, which real shank IMUs show even with the foot flat. With 0.45 m/s²
+  the median of the detector's 0.25-s window mean of |u_ankle| over the true stance is
+  0.72-0.76 m/s² on the suite's standing and stepping movements (0.09-0.13 without) and
+  0.9 in walking (0.2 without; docs/results/hard.txt, "Stance level"), near the real
+  iSen shanks' 0.70-0.73 over their flagged samples (docs/results/isen.txt, "Detector";
+  those are capped by the detector's ceiling). Drawn from a generator of its own.
 """
 
 from __future__ import annotations

@@ -273,26 +273,30 @@ def test_shank_wobble_is_band_limited_on_the_shanks_only_and_raises_the_stance_l
     from ckf_pin.preprocessing import step_half_window
 
     t, ref = walk_trial.time_s, walk_trial.reference
-    base = simulate_trial(t, 100.0, ref, template_model, SimulationSettings(seed=5))
-    wob = simulate_trial(t, 100.0, ref, template_model, SimulationSettings(seed=5, shank_wobble_m_s2=0.45))
+    realistic = {"sigma_dist_m": 0.1, "seed": 5, "orientation_error_deg": 1.0, "sensor_offsets": True,
+                 "gyro_bias_dps": 0.5}  # every other option on: the wobble must draw from a generator of its own
+    base = simulate_trial(t, 100.0, ref, template_model, SimulationSettings(**realistic))
+    wob = simulate_trial(t, 100.0, ref, template_model, SimulationSettings(**realistic, shank_wobble_m_s2=0.45))
     for sensor in base.sensors:
         np.testing.assert_array_equal(base.sensors[sensor].gyr, wob.sensors[sensor].gyr)
         np.testing.assert_array_equal(base.sensors[sensor].quat_wxyz, wob.sensors[sensor].quat_wxyz)
+        np.testing.assert_array_equal(base.sensors[sensor].position_m, wob.sensors[sensor].position_m)
     np.testing.assert_array_equal(base.sensors["pelvis"].acc, wob.sensors["pelvis"].acc)
-    np.testing.assert_array_equal(base.distances_m, wob.distances_m)  # its own generator
+    np.testing.assert_array_equal(base.distances_m, wob.distances_m)
     for shank in ("left_shank", "right_shank"):
         added = wob.sensors[shank].acc - base.sensors[shank].acc
         np.testing.assert_allclose(added.std(axis=0), 0.45, rtol=1e-9)
-        f, power = welch(added[:, 0], fs=100.0, nperseg=256)
-        assert power[(f > 3) & (f < 15)].mean() > 20 * power[(f < 0.8) | (f > 35)].mean()  # 2-20 Hz
-    # the stationary windows' mean |u_ankle| rises from the suite's ~0.1 to the real shanks' ~0.7 m/s²
+        for axis in range(3):  # 2-20 Hz, 2nd order: ~3000x more power inside than below 0.8 or above 35 Hz
+            f, power = welch(added[:, axis], fs=100.0, nperseg=256)
+            assert power[(f > 3) & (f < 15)].mean() > 1000 * power[(f < 0.8) | (f > 35)].mean()
+    # the stationary windows' mean |u_ankle| rises from the suite's ~0.1-0.2 towards the real shanks' ~0.7 m/s²
     half = step_half_window(100.0, 0.25)
-    levels = []
-    for trial in (base, wob):
-        u = prepare_trial(trial, template_model, EstimatorSettings()).pre.free_acceleration[:, 3:6]
-        window = np.convolve(np.linalg.norm(u, axis=1), np.ones(2 * half + 1) / (2 * half + 1), mode="same")
-        levels.append(np.median(window[ref.foot_stationary[:, 0]]))
-    assert levels[0] < 0.3 and 0.55 < levels[1] < 0.95, levels
+    kernel = np.ones(2 * half + 1) / (2 * half + 1)
+    u = [prepare_trial(trial, template_model, EstimatorSettings()).pre.free_acceleration for trial in (base, wob)]
+    for leg in (0, 1):
+        levels = [np.median(np.convolve(np.linalg.norm(x[:, 3 + 3 * leg:6 + 3 * leg], axis=1), kernel, mode="same")
+                            [ref.foot_stationary[:, leg]]) for x in u]
+        assert levels[0] < 0.35 and 0.6 < levels[1] < 1.1, (leg, levels)
     with pytest.raises(ValueError, match="shank_wobble_m_s2"):
         SimulationSettings(shank_wobble_m_s2=-0.1)
 
@@ -318,6 +322,12 @@ def test_simulate_cli_options(tmp_path, capsys, template_model):
         with pytest.raises(SystemExit) as exc:
             main(["simulate", str(out), *bad])
         assert exc.value.code == 2 and option in capsys.readouterr().err
+    assert main(["simulate", str(out), "--shank-wobble", "21"]) == 2
+    assert "--shank-wobble" in capsys.readouterr().err
+    short = tmp_path / "short"  # 10 samples: too short for the wobble's band-pass, refused rather than a traceback
+    assert main(["synth", "walk", "--model", str(template_path()), "--duration", "0.1", "-o", str(short)]) == 0
+    assert main(["simulate", str(short), "--shank-wobble", "0.45"]) == 2
+    assert "16 samples" in capsys.readouterr().err
     assert main(["simulate", str(out), "--orientation", "vqf", "--orientation-error-deg", "1"]) == 2
     assert "--orientation-error-deg" in capsys.readouterr().err
     assert main(["simulate", str(out), "--imu-noise", "none", "--orientation-error-deg", "1.5", "--sensor-offsets",
