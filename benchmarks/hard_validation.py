@@ -781,7 +781,7 @@ WOBBLE_LEVEL_MOVEMENTS = ("walk", "walk-and-stand", "side-steps", "shuffle", "tu
 def wobble_level_check() -> list[str]:
     """Median of the detector's window mean |u_ankle| over the true stance samples, without and with the wobble."""
     from ckf_pin.estimator import EstimatorSettings, prepare_trial
-    from ckf_pin.preprocessing import step_half_window
+    from ckf_pin.preprocessing import window_mean_acc_norm
 
     settings = EstimatorSettings()
     lines = [f"\nStance level (median of the detector's {settings.step_window_s:g}-s window mean of |u_ankle| over the "
@@ -793,10 +793,9 @@ def wobble_level_check() -> list[str]:
         for condition in ("realistic", WOBBLE_CONDITION):
             trial, model = make_trial(Case(movement, 0, 0.1, condition))
             u = prepare_trial(trial, model, settings).pre.free_acceleration
-            half = step_half_window(trial.sampling_rate_hz, settings.step_window_s)
-            kernel = np.ones(2 * half + 1) / (2 * half + 1)
-            levels = [np.median(np.convolve(np.linalg.norm(u[:, 3 + 3 * j:6 + 3 * j], axis=1), kernel, mode="same")
-                                [trial.reference.foot_stationary[:, j]]) for j in (0, 1)]
+            levels = [np.median(window_mean_acc_norm(u[:, 3 + 3 * j:6 + 3 * j], trial.sampling_rate_hz,
+                                                     settings.step_window_s)[trial.reference.foot_stationary[:, j]])
+                      for j in (0, 1)]
             cells.append(f"{levels[0]:.2f} / {levels[1]:.2f}")
         lines.append(f"  {movement:16s} {cells[0]:>13s}   {cells[1]:>13s}")
     return lines

@@ -292,24 +292,20 @@ def detector_table(data_dir: Path, res: dict, ceiling_run: dict) -> list[str]:
     foot (the smoothed ceiling), the flags the causal ceiling adds, and how often the speed veto can reset."""
     from ckf_pin.estimator import EstimatorSettings, prepare_trial
     from ckf_pin.model import SubjectModel
-    from ckf_pin.preprocessing import QUIET_ACC_MEAN_M_S2, step_half_window
+    from ckf_pin.preprocessing import QUIET_ACC_MEAN_M_S2, window_mean_acc_norm
     from ckf_pin.trial import read_trial
 
     settings = EstimatorSettings(algorithm="ckf-3imu", init="standing")
     trial = read_trial(data_dir / "isen_trial")
     pre = prepare_trial(trial, SubjectModel.from_urdf(data_dir / "subject.urdf"), settings).pre
     rate, t = trial.sampling_rate_hz, res["time_s"]
-    half = step_half_window(rate, settings.step_window_s)
     detection = settings.step_detection()
     lines = [f"Detector (the main run's pre-processing; window mean of |u_ankle| over the detector's centred "
              f"{settings.step_window_s:g} s, m/s^2),",
              f"smoothed ceiling {detection.acc_mean_max_m_s2:g}, causal {ceiling_run['settings_mean']:g}; "
              f"left / right:"]
     for j, side in enumerate(("left", "right")):
-        norm = np.linalg.norm(pre.free_acceleration[:, 3 + 3 * j:6 + 3 * j], axis=1)
-        csum = np.concatenate([[0.0], np.cumsum(norm)])
-        lo, hi = np.maximum(np.arange(len(norm)) - half, 0), np.minimum(np.arange(len(norm)) + half + 1, len(norm))
-        mean = (csum[hi] - csum[lo]) / (hi - lo)
+        mean = window_mean_acc_norm(pre.free_acceleration[:, 3 + 3 * j:6 + 3 * j], rate, settings.step_window_s)
         quiet, later = t < QUIET_STANDING_S, (t >= QUIET_STANDING_S) & res["flags"][:, j]
         added = ceiling_run["flags"][:, j] & ~res["flags"][:, j]
         spans = _spans(t, added)

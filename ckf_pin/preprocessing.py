@@ -262,6 +262,19 @@ def _raw_flags(acc_norm: np.ndarray, gyr_norm: np.ndarray, half: int, variance_t
     return out
 
 
+def window_mean_acc_norm(ankle_free_acc: np.ndarray, rate_hz: float, window_s: float = STEP_WINDOW_S) -> np.ndarray:
+    """The detector's centred window mean of |u_ankle| at every sample (what ``acc_mean_max_m_s2`` is held to), m/s².
+
+    The same windows as :func:`detect_stationary` (``step_half_window`` samples either side, cut at the ends).
+    """
+    norm = np.linalg.norm(ankle_free_acc, axis=1)
+    half = step_half_window(rate_hz, window_s)
+    k = np.arange(len(norm))
+    lo, hi = np.maximum(k - half, 0), np.minimum(k + half + 1, len(norm))
+    csum = np.concatenate([[0.0], np.cumsum(norm)])
+    return (csum[hi] - csum[lo]) / (hi - lo)
+
+
 def detect_stationary(ankle_free_acc: np.ndarray, rate_hz: float, shank_gyr: np.ndarray | None = None,
                       detection: StepDetection = PAPER_STEP_DETECTION) -> np.ndarray:
     """Stationary-foot flags of one leg (spec 2.3), a whole trial.

@@ -270,7 +270,7 @@ def test_shank_wobble_is_band_limited_on_the_shanks_only_and_raises_the_stance_l
     from scipy.signal import welch
 
     from ckf_pin.estimator import EstimatorSettings, prepare_trial
-    from ckf_pin.preprocessing import step_half_window
+    from ckf_pin.preprocessing import window_mean_acc_norm
 
     t, ref = walk_trial.time_s, walk_trial.reference
     realistic = {"sigma_dist_m": 0.1, "seed": 5, "orientation_error_deg": 1.0, "sensor_offsets": True,
@@ -290,12 +290,10 @@ def test_shank_wobble_is_band_limited_on_the_shanks_only_and_raises_the_stance_l
             f, power = welch(added[:, axis], fs=100.0, nperseg=256)
             assert power[(f > 3) & (f < 15)].mean() > 1000 * power[(f < 0.8) | (f > 35)].mean()
     # the stationary windows' mean |u_ankle| rises from the suite's ~0.1-0.2 towards the real shanks' ~0.7 m/s²
-    half = step_half_window(100.0, 0.25)
-    kernel = np.ones(2 * half + 1) / (2 * half + 1)
     u = [prepare_trial(trial, template_model, EstimatorSettings()).pre.free_acceleration for trial in (base, wob)]
     for leg in (0, 1):
-        levels = [np.median(np.convolve(np.linalg.norm(x[:, 3 + 3 * leg:6 + 3 * leg], axis=1), kernel, mode="same")
-                            [ref.foot_stationary[:, leg]]) for x in u]
+        levels = [np.median(window_mean_acc_norm(x[:, 3 + 3 * leg:6 + 3 * leg], 100.0)[ref.foot_stationary[:, leg]])
+                  for x in u]
         assert levels[0] < 0.35 and 0.6 < levels[1] < 1.1, (leg, levels)
     with pytest.raises(ValueError, match="shank_wobble_m_s2"):
         SimulationSettings(shank_wobble_m_s2=-0.1)

@@ -93,3 +93,13 @@ def test_the_smoothed_ceiling_refuses_a_foot_that_accelerates_steadily():
     assert np.all(flags["causal"][inside]) and not np.any(flags["smoothed"][inside])
     standing = (t < 0.8) | (t > 2.7)
     assert np.all(flags["smoothed"][standing]) and np.all(flags["causal"][standing])
+
+
+def test_the_window_mean_helper_is_what_the_detectors_mean_test_sees():
+    from ckf_pin.preprocessing import StepDetection, window_mean_acc_norm
+
+    acc, _ = _glides(seed=4)
+    mean = window_mean_acc_norm(acc, RATE_HZ)
+    for ceiling in (0.3, 1.0, 1.6):  # only the mean test acts: no variance, rate or speed test, no shortest run
+        only_mean = StepDetection(variance_threshold=1e9, min_run_samples=1, acc_mean_max_m_s2=ceiling)
+        np.testing.assert_array_equal(detect_stationary(acc, RATE_HZ, np.zeros_like(acc), only_mean), mean < ceiling)
