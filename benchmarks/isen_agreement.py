@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import subprocess
 import sys
 import tarfile
@@ -239,8 +240,14 @@ def run(data_dir: Path, algorithm: str = "ckf-3imu", init: str = "standing",
             "notes": result.notes, "init": init, "counters": result.counters}
 
 
-def calibrated_mountings(data_dir: Path) -> dict[str, np.ndarray]:
-    """The mountings the estimator's standing start finds for the trial without stated ones (mounting="none")."""
+MAIN_SETTINGS = {"algorithm": "ckf-3imu", "init": "standing"}
+"""The main run's EstimatorSettings (the defaults otherwise)."""
+
+
+@functools.lru_cache(maxsize=4)
+def standing_preparation(data_dir: Path):
+    """The main run's pre-processing of the imported trial without stated mountings (computed once per folder: every
+    mounting="none" run imports the same files)."""
     from ckf_pin.estimator import EstimatorSettings, prepare_trial
     from ckf_pin.model import SubjectModel
     from ckf_pin.trial import read_trial
@@ -248,9 +255,12 @@ def calibrated_mountings(data_dir: Path) -> dict[str, np.ndarray]:
     trial = read_trial(data_dir / "isen_trial")
     for rec in trial.sensors.values():
         rec.segment_from_sensor = None
-    prepared = prepare_trial(trial, SubjectModel.from_urdf(data_dir / "subject.urdf"),
-                             EstimatorSettings(algorithm="ckf-3imu", init="standing"))
-    return prepared.start.segment_from_sensor
+    return prepare_trial(trial, SubjectModel.from_urdf(data_dir / "subject.urdf"), EstimatorSettings(**MAIN_SETTINGS))
+
+
+def calibrated_mountings(data_dir: Path) -> dict[str, np.ndarray]:
+    """The mountings the estimator's standing start finds for the trial without stated ones (mounting="none")."""
+    return standing_preparation(data_dir).start.segment_from_sensor
 
 
 def window_table(res: dict, seconds: float = 6.0) -> list[str]:
@@ -290,15 +300,12 @@ CAUSAL_CEILING = next(name for name in NOT_DEFAULT if name.startswith("step_acc_
 def detector_table(data_dir: Path, res: dict, ceiling_run: dict) -> list[str]:
     """The stationary-foot detector on this recording: the window mean of |u_ankle| where the main run flags a
     foot (the smoothed ceiling), the flags the causal ceiling adds, and how often the speed veto can reset."""
-    from ckf_pin.estimator import EstimatorSettings, prepare_trial
-    from ckf_pin.model import SubjectModel
+    from ckf_pin.estimator import EstimatorSettings
     from ckf_pin.preprocessing import QUIET_ACC_MEAN_M_S2, window_mean_acc_norm
-    from ckf_pin.trial import read_trial
 
-    settings = EstimatorSettings(algorithm="ckf-3imu", init="standing")
-    trial = read_trial(data_dir / "isen_trial")
-    pre = prepare_trial(trial, SubjectModel.from_urdf(data_dir / "subject.urdf"), settings).pre
-    rate, t = trial.sampling_rate_hz, res["time_s"]
+    settings = EstimatorSettings(**MAIN_SETTINGS)
+    pre = standing_preparation(data_dir).pre
+    rate, t = res["trial"].sampling_rate_hz, res["time_s"]
     detection = settings.step_detection()
     lines = [f"Detector (the main run's pre-processing; window mean of |u_ankle| over the detector's centred "
              f"{settings.step_window_s:g} s, m/s^2),",

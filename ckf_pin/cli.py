@@ -387,9 +387,13 @@ def _run_simulate(args: argparse.Namespace) -> int:
                                       ("--shank-wobble", args.shank_wobble, 20.0, "m/s^2")):
         if value is not None and value > most:
             raise InputError("command line", option, f"{value:g} {unit}; expected at most {most:g} {unit}")
-    if args.shank_wobble > 0 and (len(trial.time_s) < 16 or trial.sampling_rate_hz <= 5.0):
-        raise InputError("command line", "--shank-wobble", f"needs a trial of at least 16 samples at more than 5 Hz; "
-                         f"got {len(trial.time_s)} samples at {trial.sampling_rate_hz:g} Hz")
+    if args.shank_wobble > 0:
+        from .simulate import wobble_band_hz
+
+        try:
+            wobble_band_hz(len(trial.time_s), trial.sampling_rate_hz)
+        except ValueError as exc:
+            raise InputError("command line", "--shank-wobble", str(exc).removeprefix("shank_wobble_m_s2 ")) from None
     settings = SimulationSettings(sigma_dist_m=args.sigma_dist, imu_noise=args.imu_noise,
                                   orientation=args.orientation, misalignment_deg=args.misalignment_deg,
                                   distance_between=args.distance_between, dropout_fraction=args.dropouts,

@@ -274,19 +274,26 @@ WOBBLE_BAND_HZ = (2.0, 20.0)
 """Band of the shank sensors' soft-tissue wobble (``shank_wobble_m_s2``), Hz."""
 
 
+def wobble_band_hz(n: int, rate_hz: float) -> tuple[float, float]:
+    """The wobble's band for a trial of ``n`` samples at ``rate_hz`` (Hz): :data:`WOBBLE_BAND_HZ`, its upper edge at
+    most 0.4 x the rate. Raises ValueError when the trial is too short (under 16 samples, sosfiltfilt's padding) or
+    too slow (5 Hz or less) for the band-pass."""
+    low, high = WOBBLE_BAND_HZ[0], min(WOBBLE_BAND_HZ[1], 0.4 * rate_hz)
+    if n < 16 or not high > low:
+        raise ValueError(f"shank_wobble_m_s2 needs a trial of at least 16 samples at more than {low / 0.4:g} Hz; "
+                         f"got {n} samples at {rate_hz:g} Hz")
+    return low, high
+
+
 def shank_wobble(rng: np.random.Generator, n: int, rate_hz: float) -> np.ndarray:
     """Band-limited random acceleration of unit standard deviation per axis, shape (n, 3).
 
-    White noise through a zero-phase 2nd-order Butterworth band-pass over :data:`WOBBLE_BAND_HZ` (its upper edge
-    at most 0.4 x ``rate_hz``), each axis scaled to a standard deviation of 1.
+    White noise through a zero-phase 2nd-order Butterworth band-pass over :func:`wobble_band_hz`, each axis scaled
+    to a standard deviation of 1.
     """
     from scipy.signal import butter, sosfiltfilt
 
-    low, high = WOBBLE_BAND_HZ[0], min(WOBBLE_BAND_HZ[1], 0.4 * rate_hz)
-    if n < 16 or not high > low:
-        raise ValueError(f"shank_wobble_m_s2 needs at least 16 samples and a rate above {low / 0.4:g} Hz "
-                         f"(got {n} samples at {rate_hz:g} Hz)")
-    sos = butter(2, [low, high], btype="band", fs=rate_hz, output="sos")
+    sos = butter(2, wobble_band_hz(n, rate_hz), btype="band", fs=rate_hz, output="sos")
     wobble = sosfiltfilt(sos, rng.normal(size=(n, 3)), axis=0)
     return wobble / wobble.std(axis=0)
 
